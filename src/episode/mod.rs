@@ -16,6 +16,7 @@ pub mod mcap_info;
 pub mod mcap_reader;
 pub mod mcap_scan;
 pub mod mcap_writer;
+pub mod proprio;
 pub mod real_dataset;
 pub mod resample;
 pub mod ros2_messages;

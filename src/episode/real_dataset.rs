@@ -3,13 +3,15 @@
 //! resized to the model resolution, the instruction id, the normalized chunk of L actions
 //! starting at t, the K future waypoints y^r_t = (p_{t+1} … p_{t+K}) — the recorded EE
 //! positions projected through the camera, in normalized image coordinates, the last step
-//! repeated past the end (the arm rests there) — and the current EE pixel (camera pixels).
+//! repeated past the end (the arm rests there), the current EE pixel (camera pixels) and the
+//! robot state at t (`proprio`).
 
 use super::Episode;
 use super::action_chunks::{ChunkParams, chunk_starts, episode_delta_actions, normalized_chunk};
 use super::action_normalization::{ActionStats, NormalizationParams};
 use super::error::EpisodeError;
 use super::frame_resize::resize_area_into;
+use super::proprio::{PROPRIO_DIM, proprio_vector};
 use super::training_dataset::{DatasetInfo, DatasetKind, RealDataset, TrainingDataset};
 use super::waypoint_projection::{normalized_image_coords, project_base_point};
 use crate::camera::Camera;
@@ -104,6 +106,7 @@ pub fn build_real_dataset(
         horizon: params.horizon,
         camera_width: camera.width,
         camera_height: camera.height,
+        proprio_dim: PROPRIO_DIM,
         instructions: Vec::new(),
         episode_ids: episodes.iter().map(|e| e.meta.episode_id.clone()).collect(),
         action_stats: Some(stats.clone()),
@@ -141,6 +144,10 @@ pub fn build_real_dataset(
             }
             let now = ee_pixel(camera, episode, t)?;
             dataset.ee_pixel.extend([now[0] as f32, now[1] as f32]);
+            let step = &episode.steps[t];
+            dataset
+                .proprio
+                .extend(proprio_vector(&step.ee_pose, step.gripper_width_m));
         }
     }
     // Frames: the dominant cost, resized in parallel straight into the pixel column.

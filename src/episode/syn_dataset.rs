@@ -128,6 +128,8 @@ pub fn build_syn_dataset(
         horizon: params.horizon,
         camera_width: width,
         camera_height: height,
+        // Generated frames come with no robot state.
+        proprio_dim: 0,
         instructions: Vec::new(),
         episode_ids: videos.iter().map(|v| v.video_id.clone()).collect(),
         action_stats: stats.clone(),

@@ -7,7 +7,9 @@
 //! - `episode_index`, `step_index`, `instruction_id`: u32, N each;
 //! - `actions`: f32, N × L × 7, normalized action chunks (empty when the dataset has none);
 //! - `waypoints`: f32, N × K × 2, future EE positions in normalized image coordinates [0, 1];
-//! - `ee_pixel`: f32, N × 2, the current EE position in pixels of the source camera.
+//! - `ee_pixel`: f32, N × 2, the current EE position in pixels of the source camera;
+//! - `proprio`: f32, N × `proprio_dim`, the robot state the policy reads at the sample's step
+//!   (see [`super::proprio`]; empty, `proprio_dim` 0, for generated frames, which have none).
 //!
 //! The file is a fixed 64-byte header, a JSON block (instructions, episode ids, action
 //! statistics) and the columns, each starting at a multiple of 64 bytes; everything
@@ -20,7 +22,7 @@ use std::path::Path;
 
 /// File magic and version.
 pub const DATASET_MAGIC: [u8; 8] = *b"GRADSET\0";
-pub const DATASET_VERSION: u32 = 1;
+pub const DATASET_VERSION: u32 = 2;
 const HEADER_BYTES: usize = 64;
 const ALIGN: usize = 64;
 
@@ -48,6 +50,10 @@ pub struct DatasetInfo {
     /// Source camera resolution (the unit of `ee_pixel`).
     pub camera_width: u32,
     pub camera_height: u32,
+    /// Values per row of the `proprio` column: [`super::proprio::PROPRIO_DIM`], or 0 when the
+    /// samples carry no robot state (generated frames).
+    #[serde(default)]
+    pub proprio_dim: usize,
     /// Indexed by `instruction_id`.
     pub instructions: Vec<String>,
     /// Indexed by `episode_index`.
@@ -127,6 +133,7 @@ struct OtherColumns {
     actions: Vec<f32>,
     waypoints: Vec<f32>,
     ee_pixel: Vec<f32>,
+    proprio: Vec<f32>,
 }
 
 /// A training dataset; `RealDataset` and `SynDataset` are this type with their kind.
@@ -140,6 +147,8 @@ pub struct TrainingDataset {
     pub actions: Vec<f32>,
     pub waypoints: Vec<f32>,
     pub ee_pixel: Vec<f32>,
+    /// N × `info.proprio_dim` robot states.
+    pub proprio: Vec<f32>,
 }
 
 pub type RealDataset = TrainingDataset;
@@ -157,6 +166,7 @@ impl TrainingDataset {
             actions: Vec::new(),
             waypoints: Vec::new(),
             ee_pixel: Vec::new(),
+            proprio: Vec::new(),
         }
     }
 
@@ -185,6 +195,12 @@ impl TrainingDataset {
         &self.waypoints[i * n..(i + 1) * n]
     }
 
+    /// The robot state of sample `i` (empty when the dataset has none).
+    pub fn sample_proprio(&self, i: usize) -> &[f32] {
+        let n = self.info.proprio_dim;
+        &self.proprio[i * n..(i + 1) * n]
+    }
+
     /// The samples at `indices` (in that order), as a new dataset with the same info.
     pub fn select(&self, indices: &[usize]) -> Self {
         let mut out = Self::empty(self.info.clone());
@@ -206,6 +222,7 @@ impl TrainingDataset {
                 .extend_from_slice(&self.waypoints[i * w..(i + 1) * w]);
             out.ee_pixel
                 .extend_from_slice(&self.ee_pixel[i * 2..(i + 1) * 2]);
+            out.proprio.extend_from_slice(self.sample_proprio(i));
         }
         out
     }
@@ -220,18 +237,20 @@ impl TrainingDataset {
                 a.image_height,
                 a.chunk_length,
                 a.horizon,
+                a.proprio_dim,
             ) == (
                 b.kind,
                 b.image_width,
                 b.image_height,
                 b.chunk_length,
                 b.horizon,
+                b.proprio_dim,
             )
         };
         if !same(&self.info, &other.info) || self.info.action_stats != other.info.action_stats {
             return Err(EpisodeError::BadParameter {
                 name: "dataset",
-                detail: "cannot append datasets of different kind, resolution, L, K or action statistics".into(),
+                detail: "cannot append datasets of different kind, resolution, L, K, robot state or action statistics".into(),
             });
         }
         let episode_offset = self.info.episode_ids.len() as u32;
@@ -262,6 +281,7 @@ impl TrainingDataset {
         self.actions.extend_from_slice(&other.actions);
         self.waypoints.extend_from_slice(&other.waypoints);
         self.ee_pixel.extend_from_slice(&other.ee_pixel);
+        self.proprio.extend_from_slice(&other.proprio);
         Ok(())
     }
 
@@ -279,6 +299,7 @@ impl TrainingDataset {
             ),
             ("waypoints", self.waypoints.len(), n * self.info.horizon * 2),
             ("ee_pixel", self.ee_pixel.len(), n * 2),
+            ("proprio", self.proprio.len(), n * self.info.proprio_dim),
         ];
         for (name, got, want) in checks {
             if got != want {
@@ -328,7 +349,12 @@ impl TrainingDataset {
                 out.extend_from_slice(&v.to_le_bytes());
             }
         }
-        for column in [&self.actions, &self.waypoints, &self.ee_pixel] {
+        for column in [
+            &self.actions,
+            &self.waypoints,
+            &self.ee_pixel,
+            &self.proprio,
+        ] {
             pad(&mut out);
             for v in column.iter() {
                 out.extend_from_slice(&v.to_le_bytes());
@@ -372,6 +398,7 @@ impl TrainingDataset {
             actions: c.actions,
             waypoints: c.waypoints,
             ee_pixel: c.ee_pixel,
+            proprio: c.proprio,
         };
         dataset.validate().map_err(|d| bad_dataset(file, d))?;
         Ok(dataset)
@@ -457,6 +484,7 @@ fn parse_columns(
         actions: f32s(take(count(info.chunk_length * 28, "actions")?, "actions")?),
         waypoints: f32s(take(count(info.horizon * 8, "waypoints")?, "waypoints")?),
         ee_pixel: f32s(take(count(8, "ee_pixel")?, "ee_pixel")?),
+        proprio: f32s(take(count(info.proprio_dim * 4, "proprio")?, "proprio")?),
     };
     if at != rest.len() {
         return Err(bad_dataset(
@@ -514,6 +542,7 @@ pub(crate) mod tests {
             horizon: 2,
             camera_width: 640,
             camera_height: 480,
+            proprio_dim: 2,
             instructions: vec!["a".into(), "b".into()],
             episode_ids: vec!["e0".into(), "e1".into(), "e2".into()],
             action_stats: None,
@@ -529,6 +558,7 @@ pub(crate) mod tests {
             d.actions.extend((0..14).map(|a| (i * 14 + a) as f32 * 0.5));
             d.waypoints.extend((0..4).map(|w| w as f32 * 0.25));
             d.ee_pixel.extend([i as f32, -(i as f32)]);
+            d.proprio.extend([0.1 * i as f32, 1.0]);
         }
         d
     }
@@ -543,6 +573,7 @@ pub(crate) mod tests {
         assert_eq!(back, d);
         assert_eq!(back.frame(1)[0], 18);
         assert_eq!(back.action_chunk(2)[0], 14.0);
+        assert_eq!(back.sample_proprio(3), &[0.3f32, 1.0][..]);
         // Truncation and damage are typed errors.
         assert!(
             TrainingDataset::from_bytes(&bytes[..bytes.len() - 1], Path::new("d.bin")).is_err()
@@ -569,6 +600,7 @@ pub(crate) mod tests {
         let s = d.select(&[4, 1]);
         assert_eq!(s.step_index, vec![4, 1]);
         assert_eq!(s.frame(0), d.frame(4));
+        assert_eq!(s.sample_proprio(0), d.sample_proprio(4));
         let mut a = d.clone();
         a.append(&s).unwrap();
         assert_eq!(a.len(), 8);

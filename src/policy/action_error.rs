@@ -86,7 +86,8 @@ pub fn teacher_forced_error(
     for group in samples.samples.chunks(64) {
         let images: Vec<_> = group.iter().map(|s| &s.image).collect();
         let instructions: Vec<&str> = group.iter().map(|s| s.instruction.as_str()).collect();
-        let predictions = model.predict_batch(&images, &instructions)?;
+        let proprio: Vec<Option<&[f32]>> = group.iter().map(|s| s.proprio.as_deref()).collect();
+        let predictions = model.predict_batch(&images, &instructions, &proprio)?;
         for (sample, chunk) in group.iter().zip(predictions) {
             let truth = sample.action_chunk.as_deref().unwrap_or(&[]);
             for (step, predicted) in chunk.iter().enumerate() {

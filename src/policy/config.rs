@@ -55,6 +55,10 @@ pub struct ModelConfig {
     pub aux_output_dim: usize,
     /// Dropout probability inside h_2D. Default 0.1 (paper: 0.1).
     pub aux_dropout: f32,
+    /// Width of the robot-state input (OFT's proprio, one LM token through a 2-layer
+    /// projector): [`crate::episode::proprio::PROPRIO_DIM`] = 4 (TCP xyz, gripper opening), or
+    /// 0 for a vision-and-language-only policy. Default 4.
+    pub proprio_dim: usize,
     /// LoRA rank r. Default 16 (paper: 32).
     pub lora_rank: usize,
     /// LoRA alpha; the adapter output is scaled by alpha / r. Default 32 (paper: 64).
@@ -83,6 +87,7 @@ impl Default for ModelConfig {
             aux_hidden: [128, 64, 32],
             aux_output_dim: 16,
             aux_dropout: 0.1,
+            proprio_dim: crate::episode::proprio::PROPRIO_DIM,
             lora_rank: 16,
             lora_alpha: 32.0,
         }
@@ -101,9 +106,13 @@ impl ModelConfig {
         (self.patch_size_px * self.patch_size_px * 3) as usize
     }
 
-    /// Length of the LM sequence: visual tokens, instruction tokens, action queries.
+    /// Length of the LM sequence: visual tokens, instruction tokens, the proprio token (when
+    /// the model takes one), action queries.
     pub fn lm_sequence_len(&self) -> usize {
-        self.num_patches() + self.max_instruction_tokens + self.action_queries
+        self.num_patches()
+            + self.max_instruction_tokens
+            + usize::from(self.proprio_dim > 0)
+            + self.action_queries
     }
 
     /// Width of one flattened action chunk: L·7.

@@ -127,6 +127,7 @@ pub fn policy_dataset(
             action_chunk: options.actions.then(|| dataset.action_chunk(i).to_vec()),
             aux_target,
             ee_pixel: Some(row_ee_pixel(dataset, i)),
+            proprio: (info.proprio_dim > 0).then(|| dataset.sample_proprio(i).to_vec()),
         });
     }
     Ok(PolicyDataset::new(samples))
@@ -280,6 +281,7 @@ mod tests {
             horizon: 1,
             camera_width: 100,
             camera_height: 50,
+            proprio_dim: 0,
             instructions: vec!["put the cube on the pad".into()],
             episode_ids: vec!["a".into(), "b".into()],
             action_stats: Some(stats),

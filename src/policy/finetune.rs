@@ -166,6 +166,7 @@ fn action_training(
             || groups::is_lm_lora(n)
             || groups::is_action_queries(n)
             || groups::is_action_head(n)
+            || groups::is_proprio(n)
             || (anchored && groups::is_aux_head(n))
     });
     let synthetic_count = synthetic
@@ -211,7 +212,7 @@ fn waypoint_loss(
 ) -> Result<candle_core::Tensor> {
     let images: Vec<_> = batch.iter().map(|s| &s.image).collect();
     let instructions: Vec<&str> = batch.iter().map(|s| s.instruction.as_str()).collect();
-    let inputs = model.input_batch(&images, &instructions, Some((&config.augment, rng)))?;
+    let inputs = model.input_batch(&images, &instructions, &[], Some((&config.augment, rng)))?;
     let projected = model.project(&model.backbone(&inputs.patches)?)?;
     let prediction = model.aux_head(&projected, &mut Mode::Train(rng))?;
     let target = aux_targets(model, batch)?;
@@ -228,7 +229,13 @@ pub(crate) fn action_loss(
 ) -> Result<super::train_loop::StepLoss> {
     let images: Vec<_> = batch.iter().map(|s| &s.image).collect();
     let instructions: Vec<&str> = batch.iter().map(|s| s.instruction.as_str()).collect();
-    let inputs = model.input_batch(&images, &instructions, Some((&config.augment, rng)))?;
+    let proprio: Vec<Option<&[f32]>> = batch.iter().map(|s| s.proprio.as_deref()).collect();
+    let inputs = model.input_batch(
+        &images,
+        &instructions,
+        &proprio,
+        Some((&config.augment, rng)),
+    )?;
     let projected = model.project(&model.backbone(&inputs.patches)?)?;
     let chunks = model.action_head(&projected, &inputs)?;
     let width = model.config().action_chunk_values();

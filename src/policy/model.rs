@@ -36,6 +36,9 @@ pub struct InputBatch {
     pub token_ids: Tensor,
     /// `(B, 1, 1, S)` additive mask over the LM sequence.
     pub mask: Tensor,
+    /// `(B, proprio_dim)` robot states (zeros where a sample has none) and `(B, 1, 1)` with 1
+    /// where it has one; `None` when the model takes no proprio input.
+    pub proprio: Option<(Tensor, Tensor)>,
 }
 
 /// Which features [`PolicyModel::features`] returns.
@@ -73,6 +76,7 @@ pub struct PolicyModel {
     lm_norm: LayerNorm,
     action_head: Mlp,
     aux_head: Mlp,
+    proprio_projector: Option<Mlp>,
 }
 
 /// Tensor names of the groups the procedures train.
@@ -101,6 +105,10 @@ pub mod groups {
     }
     pub fn is_aux_head(name: &str) -> bool {
         name.starts_with("aux_head.")
+    }
+    /// The proprio projector and the learned no-state token (new with φ_a, trained with it).
+    pub fn is_proprio(name: &str) -> bool {
+        name.starts_with("proprio.")
     }
 }
 
@@ -213,6 +221,19 @@ impl PolicyModel {
             ],
             seed,
         )?;
+        // OFT's proprio projector: fc → GELU → fc into one LM token; samples without a robot
+        // state (generated frames) get the learned `proprio.missing` token instead.
+        let proprio_projector = if c.proprio_dim > 0 {
+            s.add("proprio.missing", &[1, c.lm_width], Init::Normal(1.0), seed)?;
+            Some(Mlp::register(
+                s,
+                "proprio.projector",
+                &[c.proprio_dim, c.lm_width, c.lm_width],
+                seed,
+            )?)
+        } else {
+            None
+        };
         let [h1, h2, h3] = c.aux_hidden;
         let aux_head = Mlp::register(
             s,
@@ -232,6 +253,7 @@ impl PolicyModel {
             lm_norm,
             action_head,
             aux_head,
+            proprio_projector,
         })
     }
 
@@ -284,11 +306,14 @@ impl PolicyModel {
         Ok(out)
     }
 
-    /// Builds the model inputs of `images` and `instructions`, augmenting with `augment`.
+    /// Builds the model inputs of `images`, `instructions` and robot states `proprio` (one per
+    /// image, `None` for a frame without one; an empty slice when no frame has one), augmenting
+    /// the images with `augment`.
     pub fn input_batch(
         &self,
         images: &[&RgbImage],
         instructions: &[&str],
+        proprio: &[Option<&[f32]>],
         mut augment: Option<(&AugmentConfig, &mut ChaCha8Rng)>,
     ) -> Result<InputBatch> {
         let c = &self.config;
@@ -314,10 +339,14 @@ impl PolicyModel {
                     .iter()
                     .map(|&m| if m == 1 { 0.0 } else { MASKED as f32 }),
             );
-            mask.extend(std::iter::repeat_n(0.0f32, c.action_queries));
+            mask.extend(std::iter::repeat_n(
+                0.0f32,
+                c.action_queries + usize::from(c.proprio_dim > 0),
+            ));
         }
         let dtype = self.store.dtype();
         let device = Device::Cpu;
+        let proprio = self.proprio_inputs(batch, proprio)?;
         Ok(InputBatch {
             patches: Tensor::from_vec(
                 patches,
@@ -336,7 +365,50 @@ impl PolicyModel {
                 &device,
             )?
             .to_dtype(dtype)?,
+            proprio,
         })
+    }
+
+    /// The proprio tensors of a batch (see [`InputBatch::proprio`]); checks every state's width
+    /// and values.
+    fn proprio_inputs(
+        &self,
+        batch: usize,
+        proprio: &[Option<&[f32]>],
+    ) -> Result<Option<(Tensor, Tensor)>> {
+        let width = self.config.proprio_dim;
+        if width == 0 {
+            return Ok(None);
+        }
+        if !proprio.is_empty() && proprio.len() != batch {
+            return Err(PolicyError::InvalidConfig {
+                field: "proprio_dim",
+                message: format!(
+                    "{} robot states for a batch of {batch} frames",
+                    proprio.len()
+                ),
+            });
+        }
+        let mut values = vec![0f32; batch * width];
+        let mut present = vec![0f32; batch];
+        for (i, state) in proprio.iter().enumerate() {
+            if let Some(state) = state {
+                if state.len() != width || state.iter().any(|v| !v.is_finite()) {
+                    return Err(PolicyError::Target {
+                        sample: i,
+                        field: "proprio",
+                        message: format!("is {state:?}; the model expects {width} finite values"),
+                    });
+                }
+                values[i * width..(i + 1) * width].copy_from_slice(state);
+                present[i] = 1.0;
+            }
+        }
+        let dtype = self.store.dtype();
+        Ok(Some((
+            Tensor::from_vec(values, (batch, width), &Device::Cpu)?.to_dtype(dtype)?,
+            Tensor::from_vec(present, (batch, 1, 1), &Device::Cpu)?.to_dtype(dtype)?,
+        )))
     }
 
     /// Embeds patches: `(B, N, P·P·3)` → `(B, N, vision_width)`, before the blocks.
@@ -390,14 +462,28 @@ impl PolicyModel {
             .get("lm.action_queries")?
             .unsqueeze(0)?
             .broadcast_as((b, c.action_queries, c.lm_width))?;
-        let mut x = Tensor::cat(&[projected, &instruction, &queries], 1)?
-            .broadcast_add(&self.store.get("lm.positions")?)?;
+        let mut parts = vec![projected.clone(), instruction];
+        if let (Some(projector), Some((state, present))) = (&self.proprio_projector, &batch.proprio)
+        {
+            let token = projector
+                .forward(&self.store, state, 0.0, &mut Mode::Eval)?
+                .unsqueeze(1)?;
+            let missing = self
+                .store
+                .get("proprio.missing")?
+                .unsqueeze(0)?
+                .broadcast_as((b, 1, c.lm_width))?;
+            let absent = present.affine(-1.0, 1.0)?;
+            parts.push((token.broadcast_mul(present)? + missing.broadcast_mul(&absent)?)?);
+        }
+        parts.push(queries.contiguous()?);
+        let mut x = Tensor::cat(&parts, 1)?.broadcast_add(&self.store.get("lm.positions")?)?;
         let scale = c.lora_scale();
         for block in &self.lm_blocks {
             x = block.forward(&self.store, &x, &batch.mask, scale)?;
         }
         let x = self.lm_norm.forward(&self.store, &x)?;
-        let start = c.num_patches() + c.max_instruction_tokens;
+        let start = c.num_patches() + c.max_instruction_tokens + usize::from(c.proprio_dim > 0);
         let query_out = x
             .narrow(1, start, c.action_queries)?
             .reshape((b, c.action_queries * c.lm_width))?;
@@ -410,6 +496,7 @@ impl PolicyModel {
         &self,
         images: &[&RgbImage],
         instructions: &[&str],
+        proprio: &[Option<&[f32]>],
     ) -> Result<Vec<Vec<[f32; 7]>>> {
         if self.config.action_dim != 7 {
             return Err(PolicyError::InvalidConfig {
@@ -420,7 +507,7 @@ impl PolicyModel {
                 ),
             });
         }
-        let batch = self.input_batch(images, instructions, None)?;
+        let batch = self.input_batch(images, instructions, proprio, None)?;
         let projected = self.project(&self.backbone(&batch.patches)?)?;
         let chunks = self.action_head(&projected, &batch)?;
         let values: Vec<f32> = chunks.to_dtype(DType::F32)?.flatten_all()?.to_vec1()?;
@@ -435,16 +522,21 @@ impl PolicyModel {
             .collect())
     }
 
-    /// The predicted chunk for one frame and instruction (normalized to [-1, 1]).
-    pub fn predict(&self, image: &RgbImage, instruction: &str) -> Result<Vec<[f32; 7]>> {
-        let mut chunks = self.predict_batch(&[image], &[instruction])?;
+    /// The predicted chunk for one frame, instruction and robot state (normalized to [-1, 1]).
+    pub fn predict(
+        &self,
+        image: &RgbImage,
+        instruction: &str,
+        proprio: Option<&[f32]>,
+    ) -> Result<Vec<[f32; 7]>> {
+        let mut chunks = self.predict_batch(&[image], &[instruction], &[proprio])?;
         Ok(chunks.pop().unwrap_or_default())
     }
 
     /// h_2D's predictions for a batch of frames (evaluation mode).
     pub fn predict_aux(&self, images: &[&RgbImage]) -> Result<Vec<Vec<f32>>> {
         let instructions = vec![""; images.len()];
-        let batch = self.input_batch(images, &instructions, None)?;
+        let batch = self.input_batch(images, &instructions, &[], None)?;
         let projected = self.project(&self.backbone(&batch.patches)?)?;
         let out = self.aux_head(&projected, &mut Mode::Eval)?;
         rows(&out)
@@ -455,7 +547,7 @@ impl PolicyModel {
         let mut out = Vec::with_capacity(images.len());
         for chunk in images.chunks(64) {
             let instructions = vec![""; chunk.len()];
-            let batch = self.input_batch(chunk, &instructions, None)?;
+            let batch = self.input_batch(chunk, &instructions, &[], None)?;
             let visual = self.backbone(&batch.patches)?;
             let tokens = match source {
                 FeatureSource::Backbone => visual,

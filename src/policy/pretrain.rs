@@ -98,7 +98,8 @@ pub fn pretrain(
             let indices = sampler.next_batch(train.batch_size);
             let batch: Vec<&RgbImage> = indices.iter().map(|&i| &images[i]).collect();
             let instructions = vec![""; batch.len()];
-            let inputs = model.input_batch(&batch, &instructions, Some((&train.augment, rng)))?;
+            let inputs =
+                model.input_batch(&batch, &instructions, &[], Some((&train.augment, rng)))?;
             let mut mask = vec![0f32; batch.len() * n];
             let mut order: Vec<usize> = (0..n).collect();
             for row in mask.chunks_exact_mut(n) {

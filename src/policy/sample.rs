@@ -27,6 +27,9 @@ pub struct TrainingSample {
     pub aux_target: Option<Vec<f32>>,
     /// The current end-effector pixel, normalized image coordinates (for probes).
     pub ee_pixel: Option<[f32; 2]>,
+    /// The robot state at the frame (`crate::episode::proprio`), when recorded; generated
+    /// frames have none and the policy reads its learned no-state token for them.
+    pub proprio: Option<Vec<f32>>,
 }
 
 /// Which target of a sample a procedure reads.
@@ -189,6 +192,7 @@ mod tests {
             action_chunk: None,
             aux_target: Some(vec![0.0; 3]),
             ee_pixel: None,
+            proprio: None,
         };
         let data = PolicyDataset::new(vec![sample]);
         let e = data

@@ -201,9 +201,10 @@ fn stage2_losses_fall_and_the_policy_reads_the_instruction() {
     assert_falls(&report, "action_l1", 0.6);
     assert_falls(&report, "waypoint_l2", 0.6);
     // The gripper value (last dim) follows the verb of the instruction on an unseen frame.
-    let frame = &dataset(1, 99).samples[0].image;
-    let pick = model.predict(frame, INSTRUCTIONS[0]).unwrap();
-    let push = model.predict(frame, INSTRUCTIONS[1]).unwrap();
+    let unseen = &dataset(1, 99).samples[0];
+    let (frame, state) = (&unseen.image, unseen.proprio.as_deref());
+    let pick = model.predict(frame, INSTRUCTIONS[0], state).unwrap();
+    let push = model.predict(frame, INSTRUCTIONS[1], state).unwrap();
     assert_eq!(pick.len(), 24);
     assert!(
         pick[0][6] > 0.5 && push[0][6] < -0.5,
@@ -300,8 +301,8 @@ fn same_seed_gives_identical_checkpoint_bytes() {
     let frame = &data.samples[0].image;
     let (trained, _) = stage2(&fresh_model(5), &data, &config, &mut |_| {}).unwrap();
     assert_eq!(
-        loaded.predict(frame, INSTRUCTIONS[0]).unwrap(),
-        trained.predict(frame, INSTRUCTIONS[0]).unwrap()
+        loaded.predict(frame, INSTRUCTIONS[0], None).unwrap(),
+        trained.predict(frame, INSTRUCTIONS[0], None).unwrap()
     );
     // A checkpoint of another configuration is refused with the tensor named.
     let mut tampered = PolicyModel::from_safetensors(&first).unwrap();
@@ -317,7 +318,10 @@ fn same_seed_gives_identical_checkpoint_bytes() {
 fn fixed_loss(model: &PolicyModel, samples: &[&TrainingSample]) -> Tensor {
     let images: Vec<_> = samples.iter().map(|s| &s.image).collect();
     let instructions: Vec<&str> = samples.iter().map(|s| s.instruction.as_str()).collect();
-    let inputs = model.input_batch(&images, &instructions, None).unwrap();
+    let proprio: Vec<Option<&[f32]>> = samples.iter().map(|s| s.proprio.as_deref()).collect();
+    let inputs = model
+        .input_batch(&images, &instructions, &proprio, None)
+        .unwrap();
     let projected = model
         .project(&model.backbone(&inputs.patches).unwrap())
         .unwrap();
@@ -383,8 +387,10 @@ fn gradients_of_heads_and_lora_match_finite_differences() {
             .unwrap();
     }
     model.store_mut().set_trainable(|_| true);
-    let data = dataset(3, 12);
+    let data = dataset(3, 14);
     let batch: Vec<&TrainingSample> = data.samples.iter().collect();
+    // Both proprio paths (projected state, learned no-state token) are in the batch.
+    assert!(batch.iter().any(|s| s.proprio.is_some()) && batch.iter().any(|s| s.proprio.is_none()));
     let grads = fixed_loss(&model, &batch).backward().unwrap();
     let checked = [
         "aux_head.fc0.weight",
@@ -397,6 +403,9 @@ fn gradients_of_heads_and_lora_match_finite_differences() {
         "lm.block0.qkv.lora_b",
         "lm.block0.fc1.lora_a",
         "projector.fc0.weight",
+        "proprio.projector.fc0.weight",
+        "proprio.projector.fc1.bias",
+        "proprio.missing",
     ];
     let h = 1e-6;
     for name in checked {

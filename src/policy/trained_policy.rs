@@ -1,7 +1,8 @@
 //! A trained [`PolicyModel`] behind the world's [`Policy`] trait, for closed-loop evaluation:
 //! the observed camera frame is area-resized to the model input (the same resize the dataset
 //! builders apply to recorded frames), the model predicts a chunk of L normalized delta actions
-//! from the frame and the instruction, and each action is un-normalized with the statistics the
+//! from the frame, the instruction and the robot state (TCP position and gripper opening, the
+//! proprio the datasets record), and each action is un-normalized with the statistics the
 //! model was trained with (bounds_q99 inverted, `ActionStats::unnormalize`). Receding horizon
 //! is the evaluator's job: it executes the first action and queries again. The policy reads no
 //! privileged simulator state. Owns the model and the statistics.
@@ -9,6 +10,7 @@
 use super::model::PolicyModel;
 use crate::episode::ActionStats;
 use crate::episode::frame_resize::resize_area;
+use crate::episode::proprio::proprio_vector;
 use crate::world::WorldError;
 use crate::world::evaluate::{Observation, Policy};
 use crate::world::task::Task;
@@ -30,11 +32,13 @@ impl TrainedPolicy {
         }
     }
 
-    /// The raw (un-normalized) chunk for one frame and instruction.
+    /// The raw (un-normalized) chunk for one frame, instruction and robot state (`None` for a
+    /// model without proprio input).
     pub fn raw_chunk(
         &self,
         image: &crate::image::RgbImage,
         instruction: &str,
+        proprio: Option<&[f32]>,
     ) -> Result<Vec<[f64; 7]>, WorldError> {
         let config = self.model.config();
         let (width, height) = (config.image_width_px, config.image_height_px);
@@ -47,7 +51,7 @@ impl TrainedPolicy {
         };
         let chunk = self
             .model
-            .predict(input, instruction)
+            .predict(input, instruction, proprio)
             .map_err(|error| WorldError::Shape {
                 what: format!("policy `{}`", self.name),
                 message: error.to_string(),
@@ -73,7 +77,10 @@ impl Policy for TrainedPolicy {
     }
 
     fn act(&mut self, observation: &Observation<'_>) -> Result<Vec<[f64; 7]>, WorldError> {
-        self.raw_chunk(observation.image, observation.instruction)
+        // The robot state as the dataset builders record it (TCP position, gripper opening).
+        let state = proprio_vector(observation.ee_pose, observation.gripper_width_m);
+        let proprio = (self.model.config().proprio_dim > 0).then_some(&state[..]);
+        self.raw_chunk(observation.image, observation.instruction, proprio)
     }
 }
 
@@ -101,10 +108,16 @@ mod tests {
         let stats = ActionStats::compute(&raw, &NormalizationParams::default()).unwrap();
         let image = RgbImage::filled(64, 48, [120, 90, 60]);
         let normalized = model
-            .predict(&resize_area(&image, 32, 32), "put the cube on the pad")
+            .predict(
+                &resize_area(&image, 32, 32),
+                "put the cube on the pad",
+                None,
+            )
             .unwrap();
         let policy = TrainedPolicy::new("gra", model, stats.clone());
-        let chunk = policy.raw_chunk(&image, "put the cube on the pad").unwrap();
+        let chunk = policy
+            .raw_chunk(&image, "put the cube on the pad", None)
+            .unwrap();
         assert_eq!(chunk.len(), 3);
         for (n, a) in normalized.iter().zip(&chunk) {
             let expected = stats.unnormalize(&std::array::from_fn(|d| f64::from(n[d])));
