@@ -1,16 +1,21 @@
 //! Fused CPU kernels with hand-written backward passes for the operations that dominate a small
-//! policy's training step: the linear layer (one gemm, gradients only for tracked operands), the
-//! attention softmax with scale and key mask folded in, the affine layer norm, and the exact
-//! (erf) GELU. Plain softmax and layer norm serve as references and for the γ gradient.
+//! policy's training step: the linear layer and the LoRA linear layer (gemm on host buffers,
+//! gradients only for tracked operands), multi-head attention on the fused qkv projection (scale
+//! and key mask folded in), the affine layer norm, and the exact (erf) GELU. Plain softmax,
+//! masked softmax and layer norm serve as test references and for the γ gradient.
 //!
 //! Why: candle 0.11's `softmax_last_dim` has no backward pass, its layer norm is a custom op
 //! without one either, and its `gelu_erf` backward expands into ~10 tensor ops, each allocating a
-//! buffer. On the small tensors of the mini policy that per-op overhead dominates a training step,
-//! so these three run as one pass forward and one pass backward, like PyTorch's fused kernels.
-//! They accept f32 and f64 (f64 is what the finite-difference gradient checks use); inputs of any
-//! layout are made contiguous first. No state.
+//! buffer. On the small tensors of the mini policy that per-op overhead dominates a training step:
+//! candle's backward pass gives every node a zero-filled gradient buffer and an add per input,
+//! so a reshape, a slice or a transpose costs as much as an elementwise op. These ops therefore
+//! cover whole layers in one node each, like PyTorch's fused kernels. They accept f32 and f64
+//! (f64 is what the finite-difference gradient checks use); inputs of any layout are made
+//! contiguous first. Stateless, except that the attention and the frozen-base LoRA op keep
+//! one buffer of their forward pass (the probabilities, the folded weight) for their backward.
+//! Every loop and gemm runs sequentially in a fixed order: bitwise reproducible on a machine.
 
-use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor, WithDType};
 
 /// The floating-point types the kernels run on.
 trait Real: Copy + candle_core::WithDType {
@@ -31,7 +36,8 @@ impl Real for f32 {
         // Round to nearest by adding and removing 1.5·2²³ (f32 has no fraction bits left there):
         // branch-free, unlike a call to roundf.
         const ROUND: f32 = 12_582_912.0;
-        let n = (x * LOG2E + ROUND) - ROUND;
+        let shifted = x * LOG2E + ROUND;
+        let n = shifted - ROUND;
         let r = x - n * LN2_HI - n * LN2_LO;
         let z = r * r;
         let p = ((((1.987_569_1e-4 * r + 1.398_2e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
@@ -39,7 +45,11 @@ impl Real for f32 {
             * r
             + 0.5; // Cephes: 5.0000001201e-1, which rounds to 0.5 in f32
         let y = p * z + r + 1.0;
-        y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+        // 2^n from the bits: `shifted` lies in [2²³, 2²⁴), where the ulp is 1, so its bits are
+        // ROUND's plus n. Integer ops only (no saturating float-to-int cast), so the loops
+        // around this vectorise.
+        let n_bits = shifted.to_bits().wrapping_sub(ROUND.to_bits());
+        y * f32::from_bits(n_bits.wrapping_add(127) << 23)
     }
     fn sqrt(self) -> Self {
         f32::sqrt(self)
@@ -120,6 +130,7 @@ fn softmax_rows<T: Real>(x: &[T], n: usize) -> Vec<T> {
     out
 }
 
+#[cfg(test)]
 fn softmax_backward_rows<T: Real>(y: &[T], g: &[T], n: usize) -> Vec<T> {
     let mut out = vec![T::from_f64(0.0); y.len()];
     for ((y_row, g_row), out_row) in y
@@ -203,13 +214,16 @@ pub fn softmax_last_dim(x: &Tensor) -> Result<Tensor> {
 // backward ds = c · y (g − Σ g y). The mask takes no gradient. Saves the scale and broadcast-add
 // ops and, above all, candle's reduction of the mask's (unused) broadcast gradient.
 
+#[cfg(test)]
 struct MaskedSoftmax {
     scale: f64,
 }
+#[cfg(test)]
 struct MaskedSoftmaxBackward {
     scale: f64,
 }
 
+#[cfg(test)]
 fn masked_softmax_rows<T: Real>(
     s: &[T],
     mask: &[T],
@@ -242,6 +256,7 @@ fn masked_softmax_rows<T: Real>(
     out
 }
 
+#[cfg(test)]
 impl CustomOp2 for MaskedSoftmax {
     fn name(&self) -> &'static str {
         "gra-masked-softmax"
@@ -298,6 +313,7 @@ impl CustomOp2 for MaskedSoftmax {
     }
 }
 
+#[cfg(test)]
 impl CustomOp2 for MaskedSoftmaxBackward {
     fn name(&self) -> &'static str {
         "gra-masked-softmax-backward"
@@ -340,6 +356,8 @@ impl CustomOp2 for MaskedSoftmaxBackward {
 
 /// softmax(scale · scores + mask) over the last dimension; scores `(B, H, S, S)`, mask
 /// `(B, 1, 1, S)` additive (0 keeps, a large negative drops). Differentiable in the scores.
+/// The reference for the fused attention.
+#[cfg(test)]
 pub fn masked_softmax(scores: &Tensor, mask: &Tensor, scale: f64) -> Result<Tensor> {
     scores
         .contiguous()?
@@ -566,50 +584,144 @@ pub fn gelu(x: &Tensor) -> Result<Tensor> {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Linear layer y = x W + b on 2-D x `(rows, in)`, W `(in, out)`, b `(out)`, one gemm with the
-// bias as the initial destination. Backward: dx = g Wᵀ; dW = xᵀ g and db = Σ_rows g, each only
-// when that argument is tracked by autograd (candle's own matmul backward always computes both
-// operands' gradients, which for the frozen base weights of LoRA layers is wasted work).
+// Shared plumbing of the gemm-based ops: strided gemm on host slices (a transposed operand is a
+// stride swap, never a copy), reading a tensor's host slice, and building a tensor from a Vec.
 
-struct LinearOp;
-
-fn gemm_rows<T: Real>(
-    x: &[T],
-    w: &[T],
-    b: Option<&[T]>,
-    rows: usize,
-    k: usize,
-    n: usize,
-) -> Vec<T> {
-    let mut out: Vec<T> = match b {
-        Some(b) => (0..rows).flat_map(|_| b.iter().copied()).collect(),
-        None => vec![T::from_f64(0.0); rows * n],
-    };
-    // SAFETY: `out` is rows×n, `x` rows×k and `w` k×n, all row-major and contiguous, so every
-    // index gemm forms from these sizes and strides is in bounds; the buffers do not overlap.
+/// dst `(m, n)` = (dst if `accumulate`) + alpha · op(lhs) · op(rhs), all row-major; op(X) is X,
+/// or Xᵀ of the row-major matrix stored in X when the flag is set (lhs `(m, k)` or `(k, m)`,
+/// rhs `(k, n)` or `(n, k)`).
+#[allow(clippy::too_many_arguments)]
+fn gemm_into<T: Real>(
+    dst: &mut [T],
+    lhs: &[T],
+    lhs_transposed: bool,
+    rhs: &[T],
+    rhs_transposed: bool,
+    (m, k, n): (usize, usize, usize),
+    alpha: f64,
+    accumulate: bool,
+) {
+    assert!(dst.len() == m * n && lhs.len() == m * k && rhs.len() == k * n);
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            dst.fill(T::from_f64(0.0));
+        }
+        return;
+    }
+    // (column stride, row stride) of op(X) over X's row-major storage.
+    let (lhs_cs, lhs_rs) = if lhs_transposed { (m, 1) } else { (1, k) };
+    let (rhs_cs, rhs_rs) = if rhs_transposed { (k, 1) } else { (1, n) };
+    // SAFETY: the lengths are asserted above, so every index gemm forms from these sizes and
+    // strides is in bounds; `dst` is a unique borrow, so it overlaps neither operand.
     unsafe {
         gemm::gemm(
-            rows,
+            m,
             n,
             k,
-            out.as_mut_ptr(),
+            dst.as_mut_ptr(),
             1,
             n as isize,
-            true,
-            x.as_ptr(),
-            1,
-            k as isize,
-            w.as_ptr(),
-            1,
-            n as isize,
+            accumulate,
+            lhs.as_ptr(),
+            lhs_cs as isize,
+            lhs_rs as isize,
+            rhs.as_ptr(),
+            rhs_cs as isize,
+            rhs_rs as isize,
             T::from_f64(1.0),
-            T::from_f64(1.0),
+            T::from_f64(alpha),
             false,
             false,
             false,
             gemm::Parallelism::None,
         );
     }
+}
+
+/// `rows` copies of `bias`, the initial destination of a gemm that adds it.
+fn repeat_rows<T: Real>(bias: &[T], rows: usize) -> Vec<T> {
+    let mut out = Vec::with_capacity(rows * bias.len());
+    for _ in 0..rows {
+        out.extend_from_slice(bias);
+    }
+    out
+}
+
+/// Σ over the rows of the `(rows, n)` matrix `g`, row by row in order.
+fn column_sums<T: Real>(g: &[T], n: usize) -> Vec<T> {
+    let mut out = vec![T::from_f64(0.0); n];
+    for row in g.chunks_exact(n) {
+        for (o, &v) in out.iter_mut().zip(row) {
+            *o += v;
+        }
+    }
+    out
+}
+
+/// `t` made contiguous (a shared handle when it already is) and its layout; read its values
+/// with `storage_and_layout` and [`host`].
+fn storage_of(t: &Tensor) -> Result<(Tensor, candle_core::Layout)> {
+    let t = t.contiguous()?;
+    let layout = t.layout().clone();
+    Ok((t, layout))
+}
+
+/// The host slice of a tensor made contiguous by [`storage_of`], under its read guard.
+fn host<'a, T: Real>(guard: &'a candle_core::StorageRef<'_>, layout: &Layout) -> Result<&'a [T]> {
+    match &**guard {
+        candle_core::Storage::Cpu(storage) => slice::<T>(storage, layout),
+        _ => candle_core::bail!("fused op: only the CPU device is supported"),
+    }
+}
+
+/// A CPU tensor of `shape` holding `values`.
+fn tensor<T: Real>(values: Vec<T>, shape: &[usize]) -> Result<Tensor> {
+    Tensor::from_vec(values, shape, &candle_core::Device::Cpu)
+}
+
+/// `dims` with the last dimension replaced by `last`.
+fn with_last_dim(dims: &[usize], last: usize) -> Vec<usize> {
+    let mut out = dims.to_vec();
+    if let Some(l) = out.last_mut() {
+        *l = last;
+    }
+    out
+}
+
+/// Runs `$body` with `$t` bound to the float type of `$dtype` (f32 or f64).
+macro_rules! with_float {
+    ($dtype:expr, $t:ident => $body:expr) => {
+        match $dtype {
+            candle_core::DType::F32 => {
+                type $t = f32;
+                $body
+            }
+            candle_core::DType::F64 => {
+                type $t = f64;
+                $body
+            }
+            other => candle_core::bail!("fused op: {other:?} is not supported (f32 or f64)"),
+        }
+    };
+}
+
+// ---------------------------------------------------------------------------------------------
+// Linear layer y = x W + b on x `(…, in)` (any rank; rows are all but the last dimension),
+// W `(in, out)`, b `(out)`, one gemm with the bias as the initial destination. Backward:
+// dx = g Wᵀ; dW = xᵀ g and db = Σ_rows g, each only when that argument is tracked by autograd
+// (candle's own matmul backward always computes both operands' gradients, which for frozen
+// weights is wasted work), each one gemm on the host buffers. Taking any rank saves the two
+// reshape nodes around a 2-D op, each of which costs a zero-filled gradient buffer and an add in
+// candle's backward pass.
+
+struct LinearOp;
+
+fn gemm_rows<T: Real>(x: &[T], w: &[T], b: &[T], rows: usize, k: usize, n: usize) -> Vec<T> {
+    let mut out = repeat_rows(b, rows);
+    gemm_into(&mut out, x, false, w, false, (rows, k, n), 1.0, true);
     out
 }
 
@@ -627,7 +739,8 @@ impl candle_core::CustomOp3 for LinearOp {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (rows, k) = l1.shape().dims2()?;
+        let k = last_dim(l1);
+        let rows = l1.shape().elem_count() / k.max(1);
         let (k2, n) = l2.shape().dims2()?;
         if k != k2 || l3.shape().elem_count() != n {
             candle_core::bail!(
@@ -641,7 +754,7 @@ impl candle_core::CustomOp3 for LinearOp {
             CpuStorage::F32(_) => CpuStorage::F32(gemm_rows(
                 slice::<f32>(s1, l1)?,
                 slice::<f32>(s2, l2)?,
-                Some(slice::<f32>(s3, l3)?),
+                slice::<f32>(s3, l3)?,
                 rows,
                 k,
                 n,
@@ -649,14 +762,14 @@ impl candle_core::CustomOp3 for LinearOp {
             CpuStorage::F64(_) => CpuStorage::F64(gemm_rows(
                 slice::<f64>(s1, l1)?,
                 slice::<f64>(s2, l2)?,
-                Some(slice::<f64>(s3, l3)?),
+                slice::<f64>(s3, l3)?,
                 rows,
                 k,
                 n,
             )),
             _ => candle_core::bail!("linear: only f32 and f64 are supported"),
         };
-        Ok((out, Shape::from((rows, n))))
+        Ok((out, Shape::from(with_last_dim(l1.dims(), n))))
     }
 
     fn bwd(
@@ -667,71 +780,194 @@ impl candle_core::CustomOp3 for LinearOp {
         _res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let (x_d, w_d) = (x.detach(), w.detach());
-        let dx = x.track_op().then(|| grad.matmul(&w_d.t()?)).transpose()?;
-        let dw = w.track_op().then(|| x_d.t()?.matmul(grad)).transpose()?;
-        let db = b.track_op().then(|| grad.sum(0)).transpose()?;
-        Ok((dx, dw, db))
+        let (k, n) = w.dims2()?;
+        let rows = x.elem_count() / k.max(1);
+        let (x_t, x_l) = storage_of(&x.detach())?;
+        let (w_t, w_l) = storage_of(&w.detach())?;
+        let (g_t, g_l) = storage_of(grad)?;
+        let (x_s, w_s, g_s) = (
+            x_t.storage_and_layout().0,
+            w_t.storage_and_layout().0,
+            g_t.storage_and_layout().0,
+        );
+        with_float!(x.dtype(), T => {
+            let (xv, wv, gv) = (host::<T>(&x_s, &x_l)?, host::<T>(&w_s, &w_l)?, host::<T>(&g_s, &g_l)?);
+            let dx = if x.track_op() {
+                let mut dx = vec![T::from_f64(0.0); rows * k];
+                gemm_into(&mut dx, gv, false, wv, true, (rows, n, k), 1.0, false);
+                Some(tensor(dx, x.dims())?)
+            } else {
+                None
+            };
+            let dw = if w.track_op() {
+                let mut dw = vec![T::from_f64(0.0); k * n];
+                gemm_into(&mut dw, xv, true, gv, false, (k, rows, n), 1.0, false);
+                Some(tensor(dw, w.dims())?)
+            } else {
+                None
+            };
+            let db = if b.track_op() {
+                Some(tensor(column_sums(gv, n), b.dims())?)
+            } else {
+                None
+            };
+            Ok((dx, dw, db))
+        })
     }
 }
 
-/// x W + b for 2-D `x`, differentiable in all three.
+/// x W + b for `x` of any rank (the last dimension is `in`), differentiable in all three.
 pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> Result<Tensor> {
     x.contiguous()?
         .apply_op3(&w.contiguous()?, &b.contiguous()?, LinearOp)
 }
 
 // ---------------------------------------------------------------------------------------------
-// LoRA linear layer in one op: y = x W + b + s (x A) B, x `(rows, in)`, with W and b packed as
-// `[W; b]` `(in + 1, out)` and the adapter packed as `[vec A; vec B]` (A `(in, r)`, B `(r, out)`),
-// since a candle custom op takes at most three tensors. Backward, with h = g Bᵀ:
-// dx = g Wᵀ + s h Aᵀ; d[W; b] = [xᵀ g; Σ_rows g]; dA = s xᵀ h, dB = s (x A)ᵀ g, each only for a
-// tracked argument. Replaces four activation-sized nodes (x A, ·B, ·s, +) and their gradient
-// buffers per adapted layer.
+// LoRA linear layer y = x W + b + s (x A) B, x `(…, in)`, A `(in, r)`, B `(r, out)`.
+//
+// With a frozen base (W and b untracked: every fine-tuning procedure) the op takes (x, A, B)
+// and holds W and b itself, so nothing is packed per step; the forward pass folds the adapter
+// into the weight, W' = W + s A B (in·r·out multiply-adds, fewer than the rows·r·(in + out) of
+// applying it to the activations), then y = x W' + b is one gemm. Backward, with h = g Bᵀ:
+// dx = g W'ᵀ (the same sum as g Wᵀ + s h Aᵀ, reassociated); dA = s xᵀ h; dB = s (x A)ᵀ g.
+//
+// With a trained base (pre-training, where W and b train and the adapters are frozen) W and b
+// are packed as `[W; b]` `(in + 1, out)` and the adapter as `[vec A; vec B]`, since a candle
+// custom op takes at most three tensors; the backward pass is the same formulas plus
+// d[W; b] = [xᵀ g; Σ_rows g].
 
+/// The frozen-base op; `folded` keeps W' from the forward pass for dx.
+struct LoraAdapterOp {
+    weight: Tensor,
+    bias: Tensor,
+    scale: f64,
+    folded: std::sync::Mutex<Option<CpuStorage>>,
+}
+
+/// W' = W + s A B, `(k, n)`.
+fn fold_adapter<T: Real>(
+    w: &[T],
+    a: &[T],
+    bm: &[T],
+    (k, r, n): (usize, usize, usize),
+    s: f64,
+) -> Vec<T> {
+    let mut folded = w.to_vec();
+    gemm_into(&mut folded, a, false, bm, false, (k, r, n), s, true);
+    folded
+}
+
+impl candle_core::CustomOp3 for LoraAdapterOp {
+    fn name(&self) -> &'static str {
+        "gra-lora-adapter"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let k = last_dim(l1);
+        let rows = l1.shape().elem_count() / k.max(1);
+        let (k2, r) = l2.shape().dims2()?;
+        let (r2, n) = l3.shape().dims2()?;
+        if k2 != k || r2 != r || self.weight.dims() != [k, n] || self.bias.elem_count() != n {
+            candle_core::bail!(
+                "lora linear: shapes x {:?} W {:?} A {:?} B {:?}",
+                l1.dims(),
+                self.weight.dims(),
+                l2.dims(),
+                l3.dims()
+            );
+        }
+        let (w_t, w_l) = storage_of(&self.weight)?;
+        let (b_t, b_l) = storage_of(&self.bias)?;
+        let (w_s, b_s) = (w_t.storage_and_layout().0, b_t.storage_and_layout().0);
+        let (folded, out) = with_float!(storage_dtype(s1), T => {
+            let folded = fold_adapter(
+                host::<T>(&w_s, &w_l)?,
+                slice::<T>(s2, l2)?,
+                slice::<T>(s3, l3)?,
+                (k, r, n),
+                self.scale,
+            );
+            let out = gemm_rows(slice::<T>(s1, l1)?, &folded, host::<T>(&b_s, &b_l)?, rows, k, n);
+            (T::to_cpu_storage_owned(folded), T::to_cpu_storage_owned(out))
+        });
+        *self.folded.lock().expect("fused op lock") = Some(folded);
+        Ok((out, Shape::from(with_last_dim(l1.dims(), n))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        a: &Tensor,
+        bm: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (k, r) = a.dims2()?;
+        let n = bm.dim(1)?;
+        let rows = x.elem_count() / k.max(1);
+        let s = self.scale;
+        let (x_t, x_l) = storage_of(&x.detach())?;
+        let (a_t, a_l) = storage_of(&a.detach())?;
+        let (b_t, b_l) = storage_of(&bm.detach())?;
+        let (g_t, g_l) = storage_of(grad)?;
+        let (x_s, a_s, b_s, g_s) = (
+            x_t.storage_and_layout().0,
+            a_t.storage_and_layout().0,
+            b_t.storage_and_layout().0,
+            g_t.storage_and_layout().0,
+        );
+        let folded = self.folded.lock().expect("fused op lock");
+        let Some(folded) = folded.as_ref() else {
+            candle_core::bail!("lora linear: backward before forward");
+        };
+        with_float!(x.dtype(), T => {
+            let xv = host::<T>(&x_s, &x_l)?;
+            let av = host::<T>(&a_s, &a_l)?;
+            let bv = host::<T>(&b_s, &b_l)?;
+            let gv = host::<T>(&g_s, &g_l)?;
+            let dx = if x.track_op() {
+                let folded = T::cpu_storage_as_slice(folded)?;
+                let mut dx = vec![T::from_f64(0.0); rows * k];
+                gemm_into(&mut dx, gv, false, folded, true, (rows, n, k), 1.0, false);
+                Some(tensor(dx, x.dims())?)
+            } else {
+                None
+            };
+            let da = if a.track_op() {
+                let mut h = vec![T::from_f64(0.0); rows * r];
+                gemm_into(&mut h, gv, false, bv, true, (rows, n, r), 1.0, false);
+                let mut da = vec![T::from_f64(0.0); k * r];
+                gemm_into(&mut da, xv, true, &h, false, (k, rows, r), s, false);
+                Some(tensor(da, a.dims())?)
+            } else {
+                None
+            };
+            let db = if bm.track_op() {
+                let mut xa = vec![T::from_f64(0.0); rows * r];
+                gemm_into(&mut xa, xv, false, av, false, (rows, k, r), 1.0, false);
+                let mut db = vec![T::from_f64(0.0); r * n];
+                gemm_into(&mut db, &xa, true, gv, false, (r, rows, n), s, false);
+                Some(tensor(db, bm.dims())?)
+            } else {
+                None
+            };
+            Ok((dx, da, db))
+        })
+    }
+}
+
+/// The trained-base op over `(x, [W; b], [vec A; vec B])`.
 struct LoraLinearOp {
     rank: usize,
     scale: f64,
-}
-
-/// dst = (dst if `accumulate`) + alpha · lhs · rhs, all row-major contiguous.
-#[allow(clippy::too_many_arguments)]
-fn gemm_into<T: Real>(
-    dst: &mut [T],
-    lhs: &[T],
-    rhs: &[T],
-    m: usize,
-    k: usize,
-    n: usize,
-    alpha: f64,
-    accumulate: bool,
-) {
-    debug_assert!(dst.len() == m * n && lhs.len() == m * k && rhs.len() == k * n);
-    // SAFETY: the three buffers are row-major and exactly m×n, m×k and k×n long (checked by the
-    // callers' shapes), so every index gemm forms is in bounds; they do not overlap.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.as_mut_ptr(),
-            1,
-            n as isize,
-            accumulate,
-            lhs.as_ptr(),
-            1,
-            k as isize,
-            rhs.as_ptr(),
-            1,
-            n as isize,
-            T::from_f64(1.0),
-            T::from_f64(alpha),
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        );
-    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -747,11 +983,11 @@ fn lora_rows<T: Real>(
 ) -> Vec<T> {
     let (w, b) = wb.split_at(k * n);
     let (a, bm) = ab.split_at(k * r);
-    let mut out: Vec<T> = (0..rows).flat_map(|_| b.iter().copied()).collect();
-    gemm_into(&mut out, x, w, rows, k, n, 1.0, true);
+    let mut out = repeat_rows(b, rows);
+    gemm_into(&mut out, x, false, w, false, (rows, k, n), 1.0, true);
     let mut xa = vec![T::from_f64(0.0); rows * r];
-    gemm_into(&mut xa, x, a, rows, k, r, 1.0, false);
-    gemm_into(&mut out, &xa, bm, rows, r, n, s, true);
+    gemm_into(&mut xa, x, false, a, false, (rows, k, r), 1.0, false);
+    gemm_into(&mut out, &xa, false, bm, false, (rows, r, n), s, true);
     out
 }
 
@@ -841,7 +1077,8 @@ impl candle_core::CustomOp3 for LoraLinearOp {
     }
 }
 
-/// x W + b + scale · (x A) B for 2-D `x`, differentiable in x, W, b, A and B.
+/// x W + b + scale · (x A) B for `x` of any rank (the last dimension is `in`), differentiable
+/// in x, W, b, A and B.
 pub fn lora_linear(
     x: &Tensor,
     w: &Tensor,
@@ -850,11 +1087,396 @@ pub fn lora_linear(
     bm: &Tensor,
     scale: f64,
 ) -> Result<Tensor> {
+    if !w.track_op() && !b.track_op() {
+        let op = LoraAdapterOp {
+            weight: w.detach(),
+            bias: b.detach(),
+            scale,
+            folded: std::sync::Mutex::new(None),
+        };
+        return x
+            .contiguous()?
+            .apply_op3(&a.contiguous()?, &bm.contiguous()?, op);
+    }
     let rank = a.dim(1)?;
+    let (k, n) = w.dims2()?;
+    let dims = x.dims().to_vec();
+    let rows = x.elem_count() / k.max(1);
     let wb = Tensor::cat(&[w, &b.unsqueeze(0)?], 0)?;
     let ab = Tensor::cat(&[&a.flatten_all()?, &bm.flatten_all()?], 0)?;
-    x.contiguous()?
-        .apply_op3(&wb, &ab, LoraLinearOp { rank, scale })
+    x.reshape((rows, k))?
+        .contiguous()?
+        .apply_op3(&wb, &ab, LoraLinearOp { rank, scale })?
+        .reshape(with_last_dim(&dims, n))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Multi-head scaled dot-product attention in one op (Vaswani et al. 2017), on the fused qkv
+// projection `(B, S, 3W)` (per token [q; k; v], each `H` heads of `D = W / H` values) and the
+// additive key mask `(B, 1, 1, S)`: per batch and head, P = softmax(c · q kᵀ + m) over the keys,
+// O = P v, written back token-major `(B, S, W)` with the heads side by side. Backward, with
+// g = dO: dP = g vᵀ; dS = c · P ⊙ (dP − Σ_j dP ⊙ P); dq = dS k; dk = dSᵀ q; dv = Pᵀ g. P is kept
+// from the forward pass. Replaces the reshape, permute, copy, three slices, two batched matmuls,
+// the softmax and the transpose back (and, in the backward pass, a zero-padded buffer per slice)
+// of the unfused path. Every inner loop runs along the head width or the keys, with sums in a
+// fixed order.
+
+struct AttentionOp {
+    heads: usize,
+    scale: f64,
+    probabilities: std::sync::Mutex<Option<CpuStorage>>,
+}
+
+/// Sizes of one attention call: batch, sequence, heads, head width.
+#[derive(Clone, Copy)]
+struct AttentionSizes {
+    batch: usize,
+    sequence: usize,
+    heads: usize,
+    head_dim: usize,
+}
+
+/// A strided matrix view into a slice: element (i, j) at `offset + i·row_stride + j·column_stride`.
+#[derive(Clone, Copy)]
+struct View {
+    offset: usize,
+    rows: usize,
+    columns: usize,
+    row_stride: usize,
+    column_stride: usize,
+}
+
+impl View {
+    fn new(
+        offset: usize,
+        (rows, columns): (usize, usize),
+        (row_stride, column_stride): (usize, usize),
+    ) -> Self {
+        Self {
+            offset,
+            rows,
+            columns,
+            row_stride,
+            column_stride,
+        }
+    }
+
+    /// The same elements read as the transpose.
+    fn t(self) -> Self {
+        Self::new(
+            self.offset,
+            (self.columns, self.rows),
+            (self.column_stride, self.row_stride),
+        )
+    }
+
+    /// Panics unless every element lies inside a slice of `len`.
+    fn check(&self, len: usize) {
+        let last = self.offset
+            + self.rows.saturating_sub(1) * self.row_stride
+            + self.columns.saturating_sub(1) * self.column_stride;
+        assert!(
+            self.rows > 0 && self.columns > 0 && last < len,
+            "strided view out of bounds"
+        );
+    }
+}
+
+/// dst[dv] = (dst[dv] if `accumulate`) + alpha · lhs[lv] · rhs[rv] on strided views; `dst` must
+/// not be `lhs` or `rhs` (the borrows guarantee it).
+#[allow(clippy::too_many_arguments)]
+fn gemm_views<T: Real>(
+    dst: &mut [T],
+    dv: View,
+    lhs: &[T],
+    lv: View,
+    rhs: &[T],
+    rv: View,
+    alpha: f64,
+    accumulate: bool,
+) {
+    assert!(dv.rows == lv.rows && lv.columns == rv.rows && rv.columns == dv.columns);
+    dv.check(dst.len());
+    lv.check(lhs.len());
+    rv.check(rhs.len());
+    // SAFETY: `check` proved that every element each view addresses lies inside its slice, and
+    // `dst` is a unique borrow, so it overlaps neither operand.
+    unsafe {
+        gemm::gemm(
+            dv.rows,
+            dv.columns,
+            lv.columns,
+            dst.as_mut_ptr().add(dv.offset),
+            dv.column_stride as isize,
+            dv.row_stride as isize,
+            accumulate,
+            lhs.as_ptr().add(lv.offset),
+            lv.column_stride as isize,
+            lv.row_stride as isize,
+            rhs.as_ptr().add(rv.offset),
+            rv.column_stride as isize,
+            rv.row_stride as isize,
+            T::from_f64(1.0),
+            T::from_f64(alpha),
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
+impl AttentionSizes {
+    /// The (S, D) view of head `h`'s part `part` (0 q, 1 k, 2 v) of batch element `b` in qkv.
+    fn qkv_view(&self, b: usize, h: usize, part: usize) -> View {
+        let width = self.heads * self.head_dim;
+        View::new(
+            b * self.sequence * 3 * width + part * width + h * self.head_dim,
+            (self.sequence, self.head_dim),
+            (3 * width, 1),
+        )
+    }
+
+    /// The (S, D) view of head `h` of batch element `b` in a `(B·S, W)` output.
+    fn out_view(&self, b: usize, h: usize) -> View {
+        let width = self.heads * self.head_dim;
+        View::new(
+            b * self.sequence * width + h * self.head_dim,
+            (self.sequence, self.head_dim),
+            (width, 1),
+        )
+    }
+
+    /// The (S, S) view of the probabilities of batch element `b`, head `h`.
+    fn p_view(&self, b: usize, h: usize) -> View {
+        let s = self.sequence;
+        View::new((b * self.heads + h) * s * s, (s, s), (s, 1))
+    }
+}
+
+/// Returns (O `(B·S, W)`, P `(B, H, S, S)`).
+fn attention_forward<T: Real>(
+    qkv: &[T],
+    mask: &[T],
+    z: AttentionSizes,
+    scale: f64,
+) -> (Vec<T>, Vec<T>) {
+    let s = z.sequence;
+    let c = T::from_f64(scale);
+    let zero = T::from_f64(0.0);
+    let mut out = vec![zero; z.batch * s * z.heads * z.head_dim];
+    let mut p = vec![zero; z.batch * z.heads * s * s];
+    for b in 0..z.batch {
+        let m = &mask[b * s..(b + 1) * s];
+        for h in 0..z.heads {
+            let pv = z.p_view(b, h);
+            // Scores q kᵀ, then softmax(c · scores + m) row by row in place.
+            gemm_views(
+                &mut p,
+                pv,
+                qkv,
+                z.qkv_view(b, h, 0),
+                qkv,
+                z.qkv_view(b, h, 1).t(),
+                1.0,
+                false,
+            );
+            for row in p[pv.offset..pv.offset + s * s].chunks_exact_mut(s) {
+                let mut max = T::from_f64(f64::NEG_INFINITY);
+                for (r, &mv) in row.iter_mut().zip(m) {
+                    *r = *r * c + mv;
+                    if *r > max {
+                        max = *r;
+                    }
+                }
+                let mut sum = zero;
+                for r in row.iter_mut() {
+                    *r = (*r - max).exp();
+                    sum += *r;
+                }
+                for r in row.iter_mut() {
+                    *r /= sum;
+                }
+            }
+            gemm_views(
+                &mut out,
+                z.out_view(b, h),
+                &p,
+                pv,
+                qkv,
+                z.qkv_view(b, h, 2),
+                1.0,
+                false,
+            );
+        }
+    }
+    (out, p)
+}
+
+/// dqkv `(B·S, 3W)` from qkv, P and g = dO `(B·S, W)`.
+fn attention_backward<T: Real>(
+    qkv: &[T],
+    p: &[T],
+    g: &[T],
+    z: AttentionSizes,
+    scale: f64,
+) -> Vec<T> {
+    let s = z.sequence;
+    let c = T::from_f64(scale);
+    let zero = T::from_f64(0.0);
+    let mut dqkv = vec![zero; qkv.len()];
+    // dP, then dS, of one head `(S, S)`.
+    let mut ds = vec![zero; s * s];
+    let dsv = View::new(0, (s, s), (s, 1));
+    for b in 0..z.batch {
+        for h in 0..z.heads {
+            let pv = z.p_view(b, h);
+            let gv = z.out_view(b, h);
+            gemm_views(
+                &mut ds,
+                dsv,
+                g,
+                gv,
+                qkv,
+                z.qkv_view(b, h, 2).t(),
+                1.0,
+                false,
+            );
+            for (d_row, p_row) in ds
+                .chunks_exact_mut(s)
+                .zip(p[pv.offset..pv.offset + s * s].chunks_exact(s))
+            {
+                let mut dot = zero;
+                for (&a, &pj) in d_row.iter().zip(p_row) {
+                    dot += a * pj;
+                }
+                for (r, &pj) in d_row.iter_mut().zip(p_row) {
+                    *r = c * pj * (*r - dot);
+                }
+            }
+            gemm_views(
+                &mut dqkv,
+                z.qkv_view(b, h, 0),
+                &ds,
+                dsv,
+                qkv,
+                z.qkv_view(b, h, 1),
+                1.0,
+                false,
+            );
+            gemm_views(
+                &mut dqkv,
+                z.qkv_view(b, h, 1),
+                &ds,
+                dsv.t(),
+                qkv,
+                z.qkv_view(b, h, 0),
+                1.0,
+                false,
+            );
+            gemm_views(&mut dqkv, z.qkv_view(b, h, 2), p, pv.t(), g, gv, 1.0, false);
+        }
+    }
+    dqkv
+}
+
+impl CustomOp2 for AttentionOp {
+    fn name(&self) -> &'static str {
+        "gra-attention"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (batch, sequence, three_width) = l1.shape().dims3()?;
+        let width = three_width / 3;
+        if three_width % 3 != 0
+            || width % self.heads != 0
+            || l2.shape().elem_count() != batch * sequence
+        {
+            candle_core::bail!(
+                "attention: qkv {:?} with {} heads, mask {:?}",
+                l1.dims(),
+                self.heads,
+                l2.dims()
+            );
+        }
+        let sizes = AttentionSizes {
+            batch,
+            sequence,
+            heads: self.heads,
+            head_dim: width / self.heads,
+        };
+        let (out, p) = with_float!(storage_dtype(s1), T => {
+            let (out, p) = attention_forward(slice::<T>(s1, l1)?, slice::<T>(s2, l2)?, sizes, self.scale);
+            (T::to_cpu_storage_owned(out), T::to_cpu_storage_owned(p))
+        });
+        *self.probabilities.lock().expect("fused op lock") = Some(p);
+        Ok((out, Shape::from((batch, sequence, width))))
+    }
+
+    fn bwd(
+        &self,
+        qkv: &Tensor,
+        _mask: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        if !qkv.track_op() {
+            return Ok((None, None));
+        }
+        let (batch, sequence, three_width) = qkv.dims3()?;
+        let sizes = AttentionSizes {
+            batch,
+            sequence,
+            heads: self.heads,
+            head_dim: three_width / 3 / self.heads,
+        };
+        let (q_t, q_l) = storage_of(&qkv.detach())?;
+        let (g_t, g_l) = storage_of(grad)?;
+        let (q_s, g_s) = (q_t.storage_and_layout().0, g_t.storage_and_layout().0);
+        let p = self.probabilities.lock().expect("fused op lock");
+        let Some(p) = p.as_ref() else {
+            candle_core::bail!("attention: backward before forward");
+        };
+        with_float!(qkv.dtype(), T => {
+            let dqkv = attention_backward(
+                host::<T>(&q_s, &q_l)?,
+                T::cpu_storage_as_slice(p)?,
+                host::<T>(&g_s, &g_l)?,
+                sizes,
+                self.scale,
+            );
+            Ok((Some(tensor(dqkv, qkv.dims())?), None))
+        })
+    }
+}
+
+/// Multi-head attention of the fused projection `qkv` `(B, S, 3W)` under the additive key
+/// mask `(B, 1, 1, S)` with `heads` heads and score scale `scale` (1/√D): `(B, S, W)`.
+/// Differentiable in `qkv`.
+pub fn attention(qkv: &Tensor, mask: &Tensor, heads: usize, scale: f64) -> Result<Tensor> {
+    qkv.contiguous()?.apply_op2(
+        &mask.detach().contiguous()?,
+        AttentionOp {
+            heads,
+            scale,
+            probabilities: std::sync::Mutex::new(None),
+        },
+    )
+}
+
+/// The float type of a storage.
+fn storage_dtype(storage: &CpuStorage) -> candle_core::DType {
+    match storage {
+        CpuStorage::F64(_) => candle_core::DType::F64,
+        CpuStorage::F32(_) => candle_core::DType::F32,
+        _ => candle_core::DType::U8,
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1238,6 +1860,95 @@ mod tests {
             .unwrap();
         for (a, r) in ours.iter().zip(&reference) {
             assert!((a - r).abs() < 1e-9, "{ours:?} vs {reference:?}");
+        }
+    }
+
+    /// The unfused attention the fused op replaced: reshape, permute, q kᵀ, masked softmax, · v.
+    fn reference_attention(qkv: &Tensor, mask: &Tensor, heads: usize) -> Result<Tensor> {
+        let (batch, sequence, three_width) = qkv.dims3()?;
+        let width = three_width / 3;
+        let head_dim = width / heads;
+        let qkv = qkv
+            .reshape((batch, sequence, 3, heads, head_dim))?
+            .permute((2, 0, 3, 1, 4))?
+            .contiguous()?;
+        let (q, k, v) = (qkv.get(0)?, qkv.get(1)?, qkv.get(2)?);
+        let scores = q.matmul(&k.t()?)?;
+        let weights = masked_softmax(&scores, mask, 1.0 / (head_dim as f64).sqrt())?;
+        weights
+            .matmul(&v)?
+            .transpose(1, 2)?
+            .reshape((batch, sequence, width))
+    }
+
+    #[test]
+    fn attention_matches_unfused_ops_and_finite_differences() {
+        let device = Device::Cpu;
+        let (batch, sequence, heads, width) = (2, 3, 2, 4);
+        let values: Vec<f64> = (0..batch * sequence * 3 * width)
+            .map(|i| (i as f64 * 0.37).sin())
+            .collect();
+        let shape = (batch, sequence, 3 * width);
+        let mask = Tensor::new(&[[[[0.0f64, -1e9, 0.0]]], [[[0.0, 0.0, 0.0]]]], &device).unwrap();
+        let weights = Tensor::from_iter(
+            (0..batch * sequence * width).map(|i| ((i * 7 % 5) as f64 - 2.0) * 0.5),
+            &device,
+        )
+        .unwrap()
+        .reshape((batch, sequence, width))
+        .unwrap();
+        let qkv = Var::from_vec(values.clone(), shape, &device).unwrap();
+        let fused = attention(qkv.as_tensor(), &mask, heads, 1.0 / 2f64.sqrt()).unwrap();
+        let reference = reference_attention(qkv.as_tensor(), &mask, heads).unwrap();
+        let (f, r): (Vec<f64>, Vec<f64>) = (
+            fused.flatten_all().unwrap().to_vec1().unwrap(),
+            reference.flatten_all().unwrap().to_vec1().unwrap(),
+        );
+        for (a, b) in f.iter().zip(&r) {
+            assert!((a - b).abs() < 1e-12, "{f:?} vs {r:?}");
+        }
+        let loss = |t: &Tensor| {
+            (attention(t, &mask, heads, 1.0 / 2f64.sqrt()).unwrap() * &weights)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+        };
+        let grads = loss(qkv.as_tensor()).backward().unwrap();
+        let analytic: Vec<f64> = grads
+            .get(qkv.as_tensor())
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let reference_grads = (reference * &weights)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let reference_grad: Vec<f64> = reference_grads
+            .get(qkv.as_tensor())
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let h = 1e-6;
+        for i in 0..values.len() {
+            let eval = |delta: f64| {
+                let mut v = values.clone();
+                v[i] += delta;
+                let t = Tensor::from_vec(v, shape, &device).unwrap();
+                loss(&t).to_scalar::<f64>().unwrap()
+            };
+            let numeric = (eval(h) - eval(-h)) / (2.0 * h);
+            assert!(
+                (numeric - analytic[i]).abs() < 1e-6 * (1.0 + numeric.abs()),
+                "element {i}: numeric {numeric} vs analytic {}",
+                analytic[i]
+            );
+            assert!((reference_grad[i] - analytic[i]).abs() < 1e-10);
         }
     }
 

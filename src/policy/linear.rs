@@ -16,8 +16,6 @@ pub struct Linear {
     weight: String,
     bias: String,
     lora: Option<(String, String)>,
-    in_dim: usize,
-    out_dim: usize,
 }
 
 impl Linear {
@@ -46,34 +44,24 @@ impl Linear {
             }
             None => None,
         };
-        Ok(Self {
-            weight,
-            bias,
-            lora,
-            in_dim,
-            out_dim,
-        })
+        Ok(Self { weight, bias, lora })
     }
 
-    /// y = x W + b (+ scale · x A B).
+    /// y = x W + b (+ scale · x A B), on `x` of any rank (the fused ops take the rows as all
+    /// but the last dimension, so no reshape enters the autograd graph).
     pub fn forward(&self, store: &ParamStore, x: &Tensor, lora_scale: f64) -> Result<Tensor> {
-        let dims = x.dims().to_vec();
-        let rows: usize = dims[..dims.len() - 1].iter().product();
-        let flat = x.reshape((rows, self.in_dim))?;
         let (weight, bias) = (store.get(&self.weight)?, store.get(&self.bias)?);
         let y = match &self.lora {
             Some((a, b)) => lora_linear(
-                &flat,
+                x,
                 &weight,
                 &bias,
                 &store.get(a)?,
                 &store.get(b)?,
                 lora_scale,
             )?,
-            None => linear(&flat, &weight, &bias)?,
+            None => linear(x, &weight, &bias)?,
         };
-        let mut out_dims = dims;
-        *out_dims.last_mut().expect("rank >= 1") = self.out_dim;
-        Ok(y.reshape(out_dims)?)
+        Ok(y)
     }
 }

@@ -7,7 +7,7 @@
 use candle_core::Tensor;
 
 use super::error::Result;
-use super::fused_ops::{affine_layer_norm, masked_softmax};
+use super::fused_ops::{affine_layer_norm, attention, gelu};
 use super::linear::Linear;
 use super::params::{Init, ParamStore};
 
@@ -99,27 +99,13 @@ impl TransformerBlock {
         mask: &Tensor,
         lora_scale: f64,
     ) -> Result<Tensor> {
-        let (batch, sequence, _) = x.dims3()?;
         let head_dim = self.width / self.heads;
         let h = self.norm1.forward(store, x)?;
-        let qkv = self
-            .qkv
-            .forward(store, &h, lora_scale)?
-            .reshape((batch, sequence, 3, self.heads, head_dim))?
-            .permute((2, 0, 3, 1, 4))?
-            .contiguous()?;
-        let q = qkv.get(0)?;
-        let k = qkv.get(1)?;
-        let v = qkv.get(2)?;
-        let scores = q.matmul(&k.t()?)?;
-        let weights = masked_softmax(&scores, mask, 1.0 / (head_dim as f64).sqrt())?;
-        let attention = weights.matmul(&v)?;
-        let attention = attention
-            .transpose(1, 2)?
-            .reshape((batch, sequence, self.width))?;
+        let qkv = self.qkv.forward(store, &h, lora_scale)?;
+        let attention = attention(&qkv, mask, self.heads, 1.0 / (head_dim as f64).sqrt())?;
         let x = (x + self.attention_out.forward(store, &attention, lora_scale)?)?;
         let h = self.norm2.forward(store, &x)?;
-        let h = super::fused_ops::gelu(&self.fc1.forward(store, &h, lora_scale)?)?;
+        let h = gelu(&self.fc1.forward(store, &h, lora_scale)?)?;
         Ok((&x + self.fc2.forward(store, &h, lora_scale)?)?)
     }
 }
