@@ -9,7 +9,11 @@
 //! Finally it times every procedure at the mini sizes and prints the estimated wall time of the
 //! trainings behind the main table.
 //!
-//! Run: `RAYON_NUM_THREADS=1 cargo bench --bench policy`.
+//! Run: `RAYON_NUM_THREADS=1 cargo bench --bench policy` (PyTorch from PyPI, e.g.
+//! `python3 -m venv /tmp/torchenv && /tmp/torchenv/bin/pip install torch`, then
+//! `GRA_TORCH_PYTHON=/tmp/torchenv/bin/python`). Both sides run on the same number of threads:
+//! the script calls `torch.set_num_threads` with it, and every fused kernel of gra-repro is
+//! sequential, so one thread is the fair and the default setting.
 
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Command, Stdio};

@@ -69,7 +69,8 @@ impl Real for f32 {
         let x = self.abs();
         let t = 1.0 / (1.0 + P * x);
         let poly = t * (A[0] + t * (A[1] + t * (A[2] + t * (A[3] + t * A[4]))));
-        let y = 1.0 - poly * (-x * x).exp();
+        // Our exp, not the inherent `f32::exp` (a libm call that keeps the loops scalar).
+        let y = 1.0 - poly * Real::exp(-x * x);
         y.copysign(self)
     }
 }
