@@ -1,6 +1,7 @@
 //! AdamW (Loshchilov & Hutter 2019, PyTorch's `torch.optim.AdamW` update) over the trainable
 //! variables of a [`ParamStore`], and the learning-rate schedule (linear warm-up, then cosine
-//! decay to `min_lr_ratio · lr`). The update runs as plain sequential loops over host buffers:
+//! decay to `min_lr_ratio · lr`). The update runs as plain sequential loops written in place
+//! into each variable's storage (a candle in-place op, so θ and g are never copied out and back):
 //! bitwise reproducible, and cheaper than ~10 tensor ops per parameter tensor.
 //! Owns the first and second moments (in each variable's precision, in name order).
 //!
@@ -9,7 +10,7 @@
 //! θ ← θ − lr / (1 − β₁ᵗ) · m / (√v / √(1 − β₂ᵗ) + ε).
 
 use candle_core::backprop::GradStore;
-use candle_core::{DType, Tensor, Var};
+use candle_core::{CpuStorage, DType, InplaceOp1, Layout, Result as CandleResult, Var, WithDType};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -174,26 +175,62 @@ impl AdamW {
             let Some(grad) = grads.get(var.as_tensor()) else {
                 continue;
             };
-            let updated = match moments {
-                Moments::F32(m, v) => {
-                    let g: Vec<f32> = grad.flatten_all()?.to_vec1()?;
-                    let mut theta: Vec<f32> = var.as_tensor().flatten_all()?.to_vec1()?;
-                    adamw_update!(f32, theta, g, m, v, k);
-                    Tensor::from_vec(theta, var.shape(), var.device())?
-                }
-                Moments::F64(m, v) => {
-                    let dtype = var.dtype();
-                    let g: Vec<f64> = grad.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
-                    let mut theta: Vec<f64> = var
-                        .as_tensor()
-                        .to_dtype(DType::F64)?
-                        .flatten_all()?
-                        .to_vec1()?;
-                    adamw_update!(f64, theta, g, m, v, k);
-                    Tensor::from_vec(theta, var.shape(), var.device())?.to_dtype(dtype)?
-                }
+            let grad = grad.to_dtype(var.dtype())?.contiguous()?;
+            let (grad_storage, grad_layout) = grad.storage_and_layout();
+            let update = InPlaceUpdate {
+                moments: std::cell::RefCell::new(moments),
+                grad: (&grad_storage, grad_layout),
+                coefficients: k,
             };
-            var.set(&updated)?;
+            var.as_tensor().inplace_op1(&update)?;
+        }
+        Ok(())
+    }
+}
+
+/// One variable's AdamW update written straight into its storage (no copy of θ or g out and
+/// back), with its moments.
+struct InPlaceUpdate<'a> {
+    moments: std::cell::RefCell<&'a mut Moments>,
+    grad: (&'a candle_core::Storage, &'a Layout),
+    coefficients: Coefficients,
+}
+
+/// The contiguous slice of `T` behind a storage and layout.
+fn contiguous<'a, T: WithDType>(storage: &'a CpuStorage, layout: &Layout) -> CandleResult<&'a [T]> {
+    let data = T::cpu_storage_as_slice(storage)?;
+    match layout.contiguous_offsets() {
+        Some((start, end)) => Ok(&data[start..end]),
+        None => candle_core::bail!("adamw: tensor must be contiguous"),
+    }
+}
+
+impl InplaceOp1 for InPlaceUpdate<'_> {
+    fn name(&self) -> &'static str {
+        "gra-adamw"
+    }
+
+    fn cpu_fwd(&self, storage: &mut CpuStorage, layout: &Layout) -> CandleResult<()> {
+        let Some((start, end)) = layout.contiguous_offsets() else {
+            candle_core::bail!("adamw: variable must be contiguous");
+        };
+        let candle_core::Storage::Cpu(grad_storage) = self.grad.0 else {
+            candle_core::bail!("adamw: only the CPU device is supported");
+        };
+        let k = self.coefficients;
+        let mut moments = self.moments.borrow_mut();
+        match (storage, &mut **moments) {
+            (CpuStorage::F32(theta), Moments::F32(m, v)) => {
+                let g = contiguous::<f32>(grad_storage, self.grad.1)?;
+                let theta = &mut theta[start..end];
+                adamw_update!(f32, theta, g, m, v, k);
+            }
+            (CpuStorage::F64(theta), Moments::F64(m, v)) => {
+                let g = contiguous::<f64>(grad_storage, self.grad.1)?;
+                let theta = &mut theta[start..end];
+                adamw_update!(f64, theta, g, m, v, k);
+            }
+            _ => candle_core::bail!("adamw: only f32 and f64 variables are supported"),
         }
         Ok(())
     }
