@@ -14,6 +14,11 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::path::{Path, PathBuf};
 
+/// Modules no fingerprint follows (see the file's doc comment). Every op names
+/// `crate::engine` for its trait; following it (and the recipe, store and report modules the
+/// engine names in turn) made any engine edit change every key in every store.
+const INFRASTRUCTURE: [&str; 6] = ["engine", "store", "recipe", "cli", "ops", "main"];
+
 fn main() {
     println!("cargo:rerun-if-changed=src");
     let src = Path::new("src");
@@ -82,7 +87,7 @@ fn main() {
         let mut modules = BTreeSet::new();
         let mut queue: Vec<String> = own.iter().flat_map(|f| uses(&texts[f])).collect();
         while let Some(module) = queue.pop() {
-            if module == "ops"
+            if INFRASTRUCTURE.contains(&module.as_str())
                 || !module_files.contains_key(&module)
                 || !modules.insert(module.clone())
             {
