@@ -59,7 +59,14 @@ pub fn show(cli: &Cli, target: &str, resolve: &ResolveArgs, json: bool) -> Comma
                         ))
                     })?
                 };
-                cells[r][c].0
+                match &cells[r][c] {
+                    Some((index, _)) => *index,
+                    None => {
+                        return Err(Failure::Usage(format!(
+                            "error: row `{row}` of `{file}` lists column `{column}` as absent: no node fills it"
+                        )));
+                    }
+                }
             }
         }
     };

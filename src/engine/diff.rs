@@ -202,8 +202,11 @@ fn moved_cells(
                 let Ok(nodes) = builder.add_recipe(&swapped, "swap") else {
                     continue;
                 };
+                let Some((old_index, _)) = &cells[r][c] else {
+                    continue;
+                };
                 let new_id = nodes.get(&cell.node).map(|&i| builder.graph.nodes[i].id);
-                let old_id = target.graph.nodes[cells[r][c].0].id;
+                let old_id = target.graph.nodes[*old_index].id;
                 if new_id != Some(old_id) {
                     moved.push(MovedCell {
                         table: crate::recipe::sources::display_path(&table),

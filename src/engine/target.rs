@@ -30,8 +30,9 @@ pub enum TargetKind {
     },
     Table {
         spec: Box<TableSpec>,
-        /// `cells[row][column]` = (node index, output name).
-        cells: Vec<Vec<(usize, String)>>,
+        /// `cells[row][column]` = (node index, output name); `None` where the row lists the
+        /// column in `absent`.
+        cells: Vec<Vec<Option<(usize, String)>>>,
         /// The `report.table` node.
         report: usize,
     },
@@ -94,6 +95,10 @@ fn load_inner(
                     row.label, spec.column_labels[column]
                 );
                 let nodes = builder.add_recipe(&cell.recipe, &context)?;
+                if cell.absent {
+                    row_cells.push(None);
+                    continue;
+                }
                 let index = nodes[&cell.node];
                 if !builder.graph.nodes[index].outputs.contains(&cell.output) {
                     let outputs = builder.graph.nodes[index].outputs.join(", ");
@@ -104,7 +109,7 @@ fn load_inner(
                     )
                     .with_hint(format!("its outputs: {outputs}")));
                 }
-                row_cells.push((index, cell.output.clone()));
+                row_cells.push(Some((index, cell.output.clone())));
             }
             cells.push(row_cells);
         }
@@ -143,26 +148,40 @@ fn add_report_node(
     registry: &Registry,
     graph: &mut Graph,
     spec: &TableSpec,
-    cells: &[Vec<(usize, String)>],
+    cells: &[Vec<Option<(usize, String)>>],
     table_name: &str,
 ) -> usize {
     let op = registry
         .get("report.table")
         .expect("report.table is registered");
+    let absent: Vec<String> = cells
+        .iter()
+        .enumerate()
+        .flat_map(|(r, row)| {
+            row.iter()
+                .enumerate()
+                .filter(|(_, cell)| cell.is_none())
+                .map(move |(c, _)| cell_input(r, c))
+        })
+        .collect();
     let params = serde_json::json!({
         "title": spec.title,
         "description": spec.description,
         "column_labels": spec.column_labels,
         "row_labels": spec.rows.iter().map(|r| r.label.clone()).collect::<Vec<_>>(),
         "format": spec.format,
+        "column_templates": spec.column_templates,
+        "absent": absent,
     });
     let prepared = op
         .prepare(&params, &Default::default())
         .expect("the engine writes valid report.table parameters");
     let mut inputs = BTreeMap::new();
     for (r, row) in cells.iter().enumerate() {
-        for (c, (index, output)) in row.iter().enumerate() {
-            inputs.insert(cell_input(r, c), (*index, output.clone()));
+        for (c, cell) in row.iter().enumerate() {
+            if let Some((index, output)) = cell {
+                inputs.insert(cell_input(r, c), (*index, output.clone()));
+            }
         }
     }
     graph.insert(GraphNode {

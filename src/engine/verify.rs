@@ -95,7 +95,11 @@ pub fn verify(
     }
     if let (Some(lock), TargetKind::Table { spec, cells, .. }) = (lock, &target.kind) {
         for (r, row) in cells.iter().enumerate() {
-            for (c, (index, output)) in row.iter().enumerate() {
+            for (c, (index, output)) in row
+                .iter()
+                .enumerate()
+                .filter_map(|(c, cell)| Some((c, cell.as_ref()?)))
+            {
                 let row_label = &spec.rows[r].label;
                 let column = &spec.column_labels[c];
                 let Some(digest) = execution.results[*index].outputs.get(output) else {
@@ -147,7 +151,11 @@ pub fn lock_cells(
     };
     let mut out = Vec::new();
     for (r, row) in cells.iter().enumerate() {
-        for (c, (index, output)) in row.iter().enumerate() {
+        for (c, (index, output)) in row
+            .iter()
+            .enumerate()
+            .filter_map(|(c, cell)| Some((c, cell.as_ref()?)))
+        {
             let Some(digest) = execution.results[*index].outputs.get(output) else {
                 continue;
             };

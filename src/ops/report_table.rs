@@ -1,5 +1,6 @@
 //! `report.table`: a table file's cells rendered to Markdown, CSV, LaTeX (booktabs) and JSON.
-//! The engine adds one such node per table, with one input per cell (`r{row}c{column}`).
+//! The engine adds one such node per table, with one input per cell (`r{row}c{column}`) except
+//! the cells a row declares `absent`, which are listed in `absent` and written as missing.
 
 use crate::engine::op::{OpError, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
@@ -17,6 +18,12 @@ pub struct ReportTableParams {
     pub row_labels: Vec<String>,
     #[serde(default)]
     pub format: TableFormat,
+    /// Per column, its own template (tables with `[[column]]`s); `format.value` where empty.
+    #[serde(default)]
+    pub column_templates: Vec<Option<String>>,
+    /// Cells no node fills (`r{row}c{column}`), written as the missing value "—".
+    #[serde(default)]
+    pub absent: Vec<String>,
 }
 
 /// The input name of a cell.
@@ -53,7 +60,12 @@ impl TypedOp for ReportTable {
         for (r, label) in params.row_labels.iter().enumerate() {
             let mut cells = Vec::new();
             for c in 0..params.column_labels.len() {
-                cells.push(context.input_json::<serde_json::Value>(&cell_input(r, c))?);
+                let name = cell_input(r, c);
+                cells.push(if params.absent.contains(&name) {
+                    serde_json::Value::Null
+                } else {
+                    context.input_json::<serde_json::Value>(&name)?
+                });
             }
             rows.push(RowData {
                 label: label.clone(),
@@ -64,6 +76,7 @@ impl TypedOp for ReportTable {
             title: params.title.clone(),
             description: params.description.clone(),
             column_labels: params.column_labels.clone(),
+            column_templates: params.column_templates.clone(),
             rows,
             format: params.format.clone(),
         };

@@ -27,6 +27,10 @@ pub struct TableFile {
     /// Column headings, one per value; the values themselves by default.
     #[serde(default)]
     pub column_labels: Option<Vec<String>>,
+    /// Columns of different measurements of the same rows (instead of `columns`): each has
+    /// its label, and may name its own cell node and template.
+    #[serde(default)]
+    pub column: Vec<ColumnFile>,
     /// The node output that fills a cell, as `node.output`; a JSON object of named numbers.
     pub cell: String,
     /// How cells, means and deltas are written.
@@ -50,6 +54,26 @@ pub struct RowFile {
     /// Overrides the table's `cell` for this row.
     #[serde(default)]
     pub cell: Option<String>,
+    /// Labels of `[[column]]`s this row has no value for (the recipe lacks what they measure,
+    /// such as an action head); written as the format's missing value, "—".
+    #[serde(default)]
+    pub absent: Vec<String>,
+}
+
+/// One measurement column of a table with `[[column]]`s.
+#[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ColumnFile {
+    /// The column heading.
+    pub label: String,
+    /// The node output that fills this column's cells (`node.output`); the row's or the
+    /// table's `cell` when absent.
+    #[serde(default)]
+    pub cell: Option<String>,
+    /// The cell template of this column (`"{l1_px_mean:.1} ± {l1_px_std:.1}"`); the table's
+    /// `format.value` when absent.
+    #[serde(default)]
+    pub value: Option<String>,
 }
 
 /// Formats of a cell and of the summary columns (the report's own type).

@@ -24,6 +24,8 @@ pub struct TableSpec {
     /// The recipe parameter the columns set, `None` for a single-column table.
     pub column_param: Option<String>,
     pub column_labels: Vec<String>,
+    /// Per column, its own cell template (`[[column]]` tables); empty otherwise.
+    pub column_templates: Vec<Option<String>>,
     pub format: CellFormat,
     pub rows: Vec<RowSpec>,
 }
@@ -46,6 +48,8 @@ pub struct CellSpec {
     pub span: Span,
     /// The overrides the recipe was instantiated with (row, column, command line).
     pub overrides: Vec<Override>,
+    /// The row lists this column in `absent`: no node fills it, it is written as missing.
+    pub absent: bool,
 }
 
 /// Whether a file is a table (it has `[[row]]`) rather than a recipe.
@@ -90,6 +94,37 @@ pub fn load_table(
         )
         .with_hint("make the other parameter a row's `set`, or split the table"));
     }
+    if !typed.column.is_empty() {
+        if let Some(entry) = table.get("columns") {
+            return Err(Diagnostic::at(
+                sources,
+                entry.item.span,
+                "a table has either `columns` (values of one parameter) or `[[column]]`s, not both",
+            )
+            .with_hint("make the parameter a row's `set`"));
+        }
+        for field in ["column_labels"] {
+            if let Some(entry) = table.get(field) {
+                return Err(Diagnostic::at(
+                    sources,
+                    entry.item.span,
+                    "with `[[column]]`s each column has its own `label`",
+                ));
+            }
+        }
+        if typed.format.mean || typed.format.delta_vs.is_some() {
+            let entry = table.get("format").expect("format was read");
+            return Err(Diagnostic::at(
+                sources,
+                entry.item.span,
+                "`mean` and `delta_vs` average over columns of one measurement; `[[column]]`s measure different things",
+            ));
+        }
+    }
+    let column_entries: Vec<&Item> = match table.get("column").map(|e| &e.item.value) {
+        Some(Value::Array(items)) => items.iter().collect(),
+        _ => Vec::new(),
+    };
     let columns_entry = table.get("columns");
     let (column_param, column_items): (Option<String>, Vec<Item>) =
         match columns_entry.map(|e| &e.item.value) {
@@ -106,8 +141,21 @@ pub fn load_table(
             }
             _ => (None, Vec::new()),
         };
-    let column_count = column_items.len().max(1);
+    let column_count = column_items.len().max(typed.column.len()).max(1);
     let column_labels = match &typed.column_labels {
+        _ if !typed.column.is_empty() => {
+            let labels: Vec<String> = typed.column.iter().map(|c| c.label.clone()).collect();
+            for (i, label) in labels.iter().enumerate() {
+                if labels[..i].contains(label) {
+                    return Err(Diagnostic::at(
+                        sources,
+                        field_span(column_entries[i], "label"),
+                        format!("two columns are labelled `{label}`"),
+                    ));
+                }
+            }
+            labels
+        }
         Some(labels) if labels.len() != column_count => {
             let entry = table.get("column_labels").expect("present");
             return Err(Diagnostic::at(
@@ -151,7 +199,36 @@ pub fn load_table(
             .get("cell")
             .map(|e| e.item.clone())
             .unwrap_or_else(|| table_cell.clone());
-        let (node, output) = split_cell(sources, &cell_item)?;
+        let mut column_cells = Vec::new();
+        for column in 0..column_count {
+            // A `[[column]]`'s own `cell` wins over the row's and the table's.
+            let own = column_entries
+                .get(column)
+                .and_then(|entry| entry.value.as_table())
+                .and_then(|t| t.get("cell"))
+                .map(|e| e.item.clone());
+            let item = own.unwrap_or_else(|| cell_item.clone());
+            let (node, output) = split_cell(sources, &item)?;
+            column_cells.push((item, node, output));
+        }
+        let absent_entry = row_table.get("absent");
+        for (i, label) in row_file.absent.iter().enumerate() {
+            if !typed.column.iter().any(|c| &c.label == label) {
+                let span = match absent_entry.map(|e| &e.item.value) {
+                    Some(Value::Array(items)) => items[i].span,
+                    _ => label_span,
+                };
+                return Err(Diagnostic::at(
+                    sources,
+                    span,
+                    format!("`absent` names `{label}`, which is no `[[column]]`'s label"),
+                )
+                .with_optional_hint(did_you_mean(
+                    label,
+                    typed.column.iter().map(|c| c.label.as_str()),
+                )));
+            }
+        }
         let mut row_overrides = Vec::new();
         if let Some(set) = row_table.get("set")
             && let Value::Table(set_table) = &set.item.value
@@ -179,8 +256,10 @@ pub fn load_table(
                 Some(recipe_span),
                 &options,
             )?;
-            if !recipe.nodes.contains_key(&node) {
-                return Err(Diagnostic::at(
+            let (cell_item, node, output) = &column_cells[column];
+            let absent = row_file.absent.contains(&column_labels[column]);
+            if !absent && !recipe.nodes.contains_key(node) {
+                let mut diagnostic = Diagnostic::at(
                     sources,
                     cell_item.span,
                     format!(
@@ -188,7 +267,18 @@ pub fn load_table(
                         row_file.recipe
                     ),
                 )
-                .with_optional_hint(did_you_mean(&node, recipe.nodes.keys().map(String::as_str))));
+                .with_optional_hint(did_you_mean(node, recipe.nodes.keys().map(String::as_str)));
+                if !typed.column.is_empty() {
+                    diagnostic = diagnostic.with_note(
+                        sources,
+                        label_span,
+                        format!(
+                            "if row `{}` has nothing to show in `{}`, list it in the row's `absent = [\"{}\"]`",
+                            row_file.label, column_labels[column], column_labels[column]
+                        ),
+                    );
+                }
+                return Err(diagnostic);
             }
             cells.push(CellSpec {
                 recipe,
@@ -196,6 +286,7 @@ pub fn load_table(
                 output: output.clone(),
                 span: cell_item.span,
                 overrides,
+                absent,
             });
         }
         rows.push(RowSpec {
@@ -229,9 +320,18 @@ pub fn load_table(
         scale,
         column_param,
         column_labels,
+        column_templates: typed.column.iter().map(|c| c.value.clone()).collect(),
         format: typed.format,
         rows,
     })
+}
+
+/// The span of `field` in a table item, or the item's.
+fn field_span(item: &Item, field: &str) -> Span {
+    item.value
+        .as_table()
+        .and_then(|t| t.get(field))
+        .map_or(item.span, |e| e.item.span)
 }
 
 fn item_label(item: &Item) -> String {

@@ -50,6 +50,14 @@ impl Value {
             Value::Table(_) => "table",
         }
     }
+
+    /// The table, if this is one.
+    pub fn as_table(&self) -> Option<&Table> {
+        match self {
+            Value::Table(table) => Some(table),
+            _ => None,
+        }
+    }
 }
 
 impl Table {

@@ -1,9 +1,14 @@
 //! A results table: rows × columns of cells (JSON objects of named numbers such as
 //! `{"succ": 27, "n": 30, "rate": 90.0}`), a template that writes a cell
 //! (`"{succ} / {rate:.1}"`), an optional mean column over the columns and a delta column
-//! against a named row. Rendered as Markdown, CSV, LaTeX (booktabs) and JSON.
+//! against a named row. Rendered as Markdown, CSV, LaTeX (booktabs) and JSON. A column may
+//! have its own template (columns of different measurements); a `null` cell (a row without
+//! the measurement) or a template field whose value is `null` is written as [`MISSING`].
 
 use serde::{Deserialize, Serialize};
+
+/// How a missing value is written (Markdown, CSV, JSON text; LaTeX `---`).
+pub const MISSING: &str = "—";
 
 /// How cells and summary columns are written.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -26,6 +31,9 @@ pub struct TableData {
     pub title: String,
     pub description: Option<String>,
     pub column_labels: Vec<String>,
+    /// Per column, its own template; `format.value` where empty or `None`.
+    #[serde(default)]
+    pub column_templates: Vec<Option<String>>,
     pub rows: Vec<RowData>,
     pub format: TableFormat,
 }
@@ -110,6 +118,9 @@ fn number(value: f64, decimals: Option<usize>, sign: bool) -> String {
 }
 
 fn write_cell(pieces: &[Piece], cell: &serde_json::Value) -> Result<String, String> {
+    if cell.is_null() {
+        return Ok(MISSING.to_string());
+    }
     let mut out = String::new();
     for piece in pieces {
         match piece {
@@ -122,6 +133,7 @@ fn write_cell(pieces: &[Piece], cell: &serde_json::Value) -> Result<String, Stri
                 let value = field(cell, name)
                     .ok_or_else(|| format!("the cell {cell} has no field `{name}`"))?;
                 match value {
+                    serde_json::Value::Null => return Ok(MISSING.to_string()),
                     serde_json::Value::Number(n) if decimals.is_none() && n.is_i64() => {
                         out.push_str(&number(n.as_f64().unwrap_or_default(), Some(0), *sign))
                     }
@@ -145,6 +157,12 @@ pub fn render(table: &TableData) -> Result<Rendered, String> {
         .clone()
         .unwrap_or_else(|| "{value}".to_string());
     let pieces = parse_template(&template)?;
+    let column_pieces = (0..table.column_labels.len())
+        .map(|c| match table.column_templates.get(c) {
+            Some(Some(own)) => parse_template(own),
+            _ => Ok(pieces.clone()),
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     let summary_field = table.format.field.clone().or_else(|| {
         pieces.iter().rev().find_map(|p| match p {
             Piece::Field { name, .. } => Some(name.clone()),
@@ -168,7 +186,8 @@ pub fn render(table: &TableData) -> Result<Rendered, String> {
         let cells = row
             .cells
             .iter()
-            .map(|c| write_cell(&pieces, c))
+            .zip(&column_pieces)
+            .map(|(c, pieces)| write_cell(pieces, c))
             .collect::<Result<Vec<_>, _>>()?;
         text_rows.push(cells);
         let mean = match (&summary_field, wants_mean) {
@@ -376,6 +395,7 @@ mod tests {
             title: "Main results".into(),
             description: None,
             column_labels: vec!["cube_pad".into(), "cup_coaster".into()],
+            column_templates: Vec::new(),
             rows: vec![
                 RowData {
                     label: "Real-only".into(),
@@ -434,6 +454,56 @@ mod tests {
             rendered
                 .latex
                 .contains("cube\\_pad & cup\\_coaster & Mean & $\\Delta$ vs Real-only \\\\")
+        );
+    }
+
+    #[test]
+    fn columns_have_their_own_templates_and_null_cells_are_missing() {
+        let probe = json!({"l1_px_mean": 2.345, "l1_px_std": 0.5, "pos_mm": 9.26});
+        let table = TableData {
+            title: "Diagnostics".into(),
+            description: None,
+            column_labels: vec!["L1 (px)".into(), "Pos. (mm)".into()],
+            column_templates: vec![
+                Some("{l1_px_mean:.2} ± {l1_px_std:.2}".into()),
+                Some("{pos_mm:.2}".into()),
+            ],
+            rows: vec![
+                RowData {
+                    label: "Pre-trained".into(),
+                    cells: vec![probe.clone(), serde_json::Value::Null],
+                },
+                RowData {
+                    label: "GRA".into(),
+                    cells: vec![probe.clone(), json!({"pos_mm": null})],
+                },
+                RowData {
+                    label: "Real-only".into(),
+                    cells: vec![probe.clone(), probe],
+                },
+            ],
+            format: TableFormat::default(),
+        };
+        let rendered = render(&table).unwrap();
+        let text: Vec<_> = (0..3)
+            .map(|r| rendered.json["rows"][r]["text"].clone())
+            .collect();
+        assert_eq!(text[0], json!(["2.35 ± 0.50", "—"]));
+        assert_eq!(text[1], json!(["2.35 ± 0.50", "—"]));
+        assert_eq!(text[2], json!(["2.35 ± 0.50", "9.26"]));
+        assert!(
+            rendered
+                .latex
+                .contains("Pre-trained & 2.35 $\\pm$ 0.50 & --- \\\\"),
+            "{}",
+            rendered.latex
+        );
+        assert!(
+            rendered
+                .markdown
+                .contains("| Pre-trained | 2.35 ± 0.50 | —         |"),
+            "{}",
+            rendered.markdown
         );
     }
 
