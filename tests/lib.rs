@@ -12,6 +12,7 @@ mod errors;
 mod geometry_ops;
 mod inspect;
 mod keys;
+mod measure_columns;
 mod pipeline_ops;
 mod plan;
 mod run;

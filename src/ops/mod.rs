@@ -7,6 +7,8 @@ pub mod eval;
 pub mod exec;
 pub mod geometry;
 pub mod model_tree;
+pub mod report_preservation_figure;
+pub mod report_stage1_overlays;
 pub mod report_table;
 pub mod report_value;
 pub mod source;
@@ -33,6 +35,8 @@ pub fn registry() -> Registry {
         Typed::<geometry::derive_waypoints::DeriveWaypoints>::boxed(),
         Typed::<geometry::project_proprio::ProjectProprio>::boxed(),
         Typed::<geometry::retarget_actions::RetargetActions>::boxed(),
+        Typed::<report_preservation_figure::PreservationFigure>::boxed(),
+        Typed::<report_stage1_overlays::Stage1Overlays>::boxed(),
         Typed::<report_table::ReportTable>::boxed(),
         Typed::<report_value::ReportValue>::boxed(),
         Typed::<source::Source>::boxed(),

@@ -1,4 +1,7 @@
 //! Reports: tables rendered from cell values (Markdown, CSV, LaTeX booktabs, JSON) and
-//! figures. Plain domain code: cells arrive as JSON objects of named numbers.
+//! figures (bar charts as SVG and PNG, Fig. B2's waypoint-overlay contact sheet). Plain domain
+//! code: cells arrive as JSON objects of named numbers, pictures as `RgbImage`s.
 
+pub mod figure;
+pub mod overlay_sheet;
 pub mod table;
