@@ -184,7 +184,7 @@ fn the_diagnostics_table_and_figures_build_at_tiny_and_are_cached_on_a_second_ru
     let png = output_bytes(store, &figure, "figure", "png");
     assert_eq!(png_size(&png), (960, 400));
     let svg = String::from_utf8(output_bytes(store, &figure, "figure", "svg")).unwrap();
-    assert!(svg.contains("simulated world") && svg.contains("Stage 1 · Δactions"));
+    assert!(svg.contains("simulated world") && svg.contains(">Stage 1</text>"));
     let values: serde_json::Value =
         serde_json::from_slice(&output_bytes(store, &figure, "figure", "values")).unwrap();
     for (_, cell) in values.as_object().unwrap() {

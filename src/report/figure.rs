@@ -93,6 +93,8 @@ pub enum Shape {
         text: String,
         size: f64,
         anchor: Anchor,
+        /// Read bottom to top (turned 90° about its anchor), as a y-axis label.
+        vertical: bool,
     },
 }
 
@@ -172,6 +174,7 @@ pub fn layout(figure: &Figure) -> Result<Layout, FigureError> {
         text: figure.title.clone(),
         size: 16.0,
         anchor: Anchor::Middle,
+        vertical: false,
     }];
     for (p, panel) in figure.panels.iter().enumerate() {
         layout_panel(panel, f64::from(PANEL_WIDTH_PX) * p as f64, &mut shapes);
@@ -209,6 +212,7 @@ fn layout_panel(panel: &BarChart, left: f64, shapes: &mut Vec<Shape>) {
         text: panel.title.clone(),
         size: 13.0,
         anchor: Anchor::Middle,
+        vertical: false,
     });
     // Grid lines and ticks.
     let decimals = tick_decimals(step);
@@ -229,14 +233,16 @@ fn layout_panel(panel: &BarChart, left: f64, shapes: &mut Vec<Shape>) {
             text: format!("{v:.decimals$}"),
             size: 11.0,
             anchor: Anchor::End,
+            vertical: false,
         });
     }
     shapes.push(Shape::Text {
-        x: left + 14.0,
+        x: left + 16.0,
         y: (plot_top + plot_bottom) / 2.0,
         text: panel.y_label.clone(),
         size: 11.0,
         anchor: Anchor::Middle,
+        vertical: true,
     });
     // Bars, whiskers, value labels, group labels.
     let groups = panel.groups.len().max(1) as f64;
@@ -287,15 +293,21 @@ fn layout_panel(panel: &BarChart, left: f64, shapes: &mut Vec<Shape>) {
                 text: format!("{:.2}", bar.value),
                 size: 9.0,
                 anchor: Anchor::Middle,
+                vertical: false,
             });
         }
-        shapes.push(Shape::Text {
-            x: plot_left + group_width * (g as f64 + 0.5),
-            y: plot_bottom + 16.0,
-            text: group.label.clone(),
-            size: 10.0,
-            anchor: Anchor::Middle,
-        });
+        // A label `a · b` is written on two lines, so that long labels of narrow groups do not
+        // run into each other.
+        for (line, text) in group.label.split(" · ").enumerate() {
+            shapes.push(Shape::Text {
+                x: plot_left + group_width * (g as f64 + 0.5),
+                y: plot_bottom + 14.0 + 12.0 * line as f64,
+                text: text.to_string(),
+                size: 10.0,
+                anchor: Anchor::Middle,
+                vertical: false,
+            });
+        }
     }
     // Axes.
     shapes.push(Shape::Line {
@@ -315,7 +327,7 @@ fn layout_panel(panel: &BarChart, left: f64, shapes: &mut Vec<Shape>) {
     // Legend: a swatch and a label per series, under the group labels.
     for (s, entry) in panel.series.iter().enumerate() {
         let x = plot_left + 110.0 * s as f64;
-        let y = plot_bottom + 36.0;
+        let y = plot_bottom + 42.0;
         shapes.push(Shape::Rect {
             x,
             y,
@@ -329,6 +341,7 @@ fn layout_panel(panel: &BarChart, left: f64, shapes: &mut Vec<Shape>) {
             text: entry.label.clone(),
             size: 11.0,
             anchor: Anchor::Start,
+            vertical: false,
         });
     }
 }
@@ -381,14 +394,20 @@ pub fn render_svg(figure: &Figure) -> Result<String, FigureError> {
                 text,
                 size,
                 anchor,
+                vertical,
             } => {
                 let anchor = match anchor {
                     Anchor::Start => "start",
                     Anchor::Middle => "middle",
                     Anchor::End => "end",
                 };
+                let turn = if *vertical {
+                    format!(" transform=\"rotate(-90 {x:.2} {y:.2})\"")
+                } else {
+                    String::new()
+                };
                 out.push_str(&format!(
-                    "<text x=\"{x:.2}\" y=\"{y:.2}\" font-size=\"{size}\" text-anchor=\"{anchor}\">{}</text>\n",
+                    "<text x=\"{x:.2}\" y=\"{y:.2}\" font-size=\"{size}\" text-anchor=\"{anchor}\"{turn}>{}</text>\n",
                     xml_escape(text)
                 ));
             }
@@ -552,6 +571,10 @@ mod tests {
         assert!(svg.starts_with("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"480\""));
         assert!(svg.contains(">Preservation gap &lt;simulated&gt;</text>"));
         assert!(svg.contains(">Δactions</text>"));
+        assert!(
+            svg.contains("transform=\"rotate(-90 16.00 "),
+            "the y label is turned"
+        );
         assert!(svg.contains(">0.50</text>") && svg.contains(">-0.25</text>"));
         assert_eq!(svg, render_svg(&figure()).unwrap());
         assert_eq!(
