@@ -55,6 +55,11 @@ fn dataset(config: &ModelConfig) -> PolicyDataset {
                         .collect(),
                 ),
                 ee_pixel: None,
+                proprio: Some(
+                    (0..config.proprio_dim)
+                        .map(|_| rng.random_range(0.0..1.0))
+                        .collect(),
+                ),
             }
         })
         .collect();

@@ -1,6 +1,6 @@
 """PyTorch baseline for `benches/policy.rs`: the same mini OpenVLA-OFT policy as
 `src/policy/model.rs` (patch embedding + pre-norm transformer φ_v with LoRA, GELU projector,
-instruction embedding, LM block with LoRA over [visual; instruction; action queries], OFT action
+instruction embedding, LM block with LoRA over [visual; instruction; proprio; action queries], OFT action
 head, h_2D with dropout), the same trainable set as Stage 2 (LoRA on φ_v and the LM, projector,
 action queries, both heads), the same loss (L1 + λ·squared L2) and AdamW with a cosine schedule,
 trained on CPU with batch 16. Prints one JSON line: {"steps_per_s": ..., "threads": ...}.
@@ -76,7 +76,8 @@ class Policy(nn.Module):
         self.c = c
         p = c["patch_size_px"]
         self.n = (c["image_width_px"] // p) * (c["image_height_px"] // p)
-        self.seq = self.n + c["max_instruction_tokens"] + c["action_queries"]
+        self.proprio = c.get("proprio_dim", 0)
+        self.seq = self.n + c["max_instruction_tokens"] + (1 if self.proprio else 0) + c["action_queries"]
         r, a = c["lora_rank"], c["lora_alpha"]
         self.patch_embed = nn.Linear(p * p * 3, c["vision_width"])
         self.vision_positions = nn.Parameter(torch.randn(self.n, c["vision_width"]) * 0.02)
@@ -95,6 +96,9 @@ class Policy(nn.Module):
         self.action_head = mlp(
             [c["action_queries"] * c["lm_width"], c["action_head_hidden"], c["action_chunk_len"] * c["action_dim"]], 0.0
         )
+        if self.proprio:
+            # OFT's proprio projector: one LM token from the robot state.
+            self.proprio_projector = mlp([self.proprio, c["lm_width"], c["lm_width"]], 0.0)
         h1, h2, h3 = c["aux_hidden"]
         self.aux_head = mlp([c["lm_width"], h1, h2, h3, c["aux_output_dim"]], c["aux_dropout"])
 
@@ -105,7 +109,7 @@ class Policy(nn.Module):
         x = x.reshape(b, hgt // p, p, wid // p, p, 3).permute(0, 1, 3, 2, 4, 5)
         return x.reshape(b, self.n, p * p * 3)
 
-    def forward(self, images, ids, mask):
+    def forward(self, images, ids, mask, state):
         x = self.patch_embed(self.patches(images)) + self.vision_positions
         for block in self.vision:
             x = block(x)
@@ -113,11 +117,14 @@ class Policy(nn.Module):
         aux = self.aux_head(projected.mean(1))
         b = images.shape[0]
         queries = self.action_queries.unsqueeze(0).expand(b, -1, -1)
-        seq = torch.cat([projected, self.token_embedding(ids), queries], 1) + self.lm_positions
+        parts = [projected, self.token_embedding(ids)]
+        if self.proprio:
+            parts.append(self.proprio_projector(state).unsqueeze(1))
+        seq = torch.cat(parts + [queries], 1) + self.lm_positions
         for block in self.lm:
             seq = block(seq, mask)
         seq = self.lm_norm(seq)
-        start = self.n + self.c["max_instruction_tokens"]
+        start = self.n + self.c["max_instruction_tokens"] + (1 if self.proprio else 0)
         actions = self.action_head(seq[:, start:].reshape(b, -1))
         return actions, aux
 
@@ -125,7 +132,7 @@ class Policy(nn.Module):
 def stage2_trainable(name):
     if name.startswith(("vision.", "lm.")) and "lora_" in name:
         return True
-    return name.startswith(("projector.", "action_head.", "aux_head.")) or name == "action_queries"
+    return name.startswith(("projector.", "action_head.", "aux_head.", "proprio_projector.")) or name == "action_queries"
 
 
 def main():
@@ -159,12 +166,13 @@ def main():
     mask[:, :, :, model.n + 5 : model.n + c["max_instruction_tokens"]] = -1e9
     actions = torch.rand(samples, c["action_chunk_len"] * c["action_dim"]) * 2 - 1
     waypoints = torch.rand(samples, c["aux_output_dim"])
+    states = torch.rand(samples, max(1, c.get("proprio_dim", 0)))
     generator = torch.Generator().manual_seed(0)
     model.train()
 
     def step():
         index = torch.randint(0, samples, (args.batch,), generator=generator)
-        predicted, aux = model(images[index], ids[index], mask[index])
+        predicted, aux = model(images[index], ids[index], mask[index], states[index])
         loss = (predicted - actions[index]).abs().mean() + 0.5 * (aux - waypoints[index]).pow(2).sum(1).mean()
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
