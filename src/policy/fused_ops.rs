@@ -1648,18 +1648,26 @@ mod tests {
             .unwrap()
             .to_vec1()
             .unwrap();
+        assert_finite_differences(&values, (4, 6), &analytic, |t| {
+            (f(t).unwrap() * &w).unwrap().sum_all().unwrap()
+        });
+    }
+
+    /// Asserts that `analytic` is the gradient of the scalar `loss` at `values` (shape
+    /// `shape`), element by element, by central differences.
+    fn assert_finite_differences(
+        values: &[f64],
+        shape: impl candle_core::shape::ShapeWithOneHole + Copy,
+        analytic: &[f64],
+        loss: impl Fn(&Tensor) -> Tensor,
+    ) {
         let h = 1e-6;
         for i in 0..values.len() {
             let eval = |delta: f64| {
-                let mut v = values.clone();
+                let mut v = values.to_vec();
                 v[i] += delta;
-                let t = Tensor::from_vec(v, (4, 6), &device).unwrap();
-                (f(&t).unwrap() * &w)
-                    .unwrap()
-                    .sum_all()
-                    .unwrap()
-                    .to_scalar::<f64>()
-                    .unwrap()
+                let t = Tensor::from_vec(v, shape, &Device::Cpu).unwrap();
+                loss(&t).to_scalar::<f64>().unwrap()
             };
             let numeric = (eval(h) - eval(-h)) / (2.0 * h);
             assert!(
@@ -1935,21 +1943,9 @@ mod tests {
             .unwrap()
             .to_vec1()
             .unwrap();
-        let h = 1e-6;
-        for i in 0..values.len() {
-            let eval = |delta: f64| {
-                let mut v = values.clone();
-                v[i] += delta;
-                let t = Tensor::from_vec(v, shape, &device).unwrap();
-                loss(&t).to_scalar::<f64>().unwrap()
-            };
-            let numeric = (eval(h) - eval(-h)) / (2.0 * h);
-            assert!(
-                (numeric - analytic[i]).abs() < 1e-6 * (1.0 + numeric.abs()),
-                "element {i}: numeric {numeric} vs analytic {}",
-                analytic[i]
-            );
-            assert!((reference_grad[i] - analytic[i]).abs() < 1e-10);
+        assert_finite_differences(&values, shape, &analytic, loss);
+        for (reference, ours) in reference_grad.iter().zip(&analytic) {
+            assert!((reference - ours).abs() < 1e-10);
         }
     }
 
