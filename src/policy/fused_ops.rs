@@ -88,6 +88,24 @@ impl Real for f64 {
 }
 
 /// The contiguous slice behind a storage and layout (callers pass contiguous tensors).
+/// Runs `$body` (which produces a `Vec<T>`) with `T` the float type of `$storage` and wraps the
+/// result as storage; other dtypes are an error naming `$what`.
+macro_rules! float_storage {
+    ($storage:expr, $what:literal, $t:ident => $body:expr) => {
+        match $storage {
+            CpuStorage::F32(_) => {
+                type $t = f32;
+                <$t as WithDType>::to_cpu_storage_owned($body)
+            }
+            CpuStorage::F64(_) => {
+                type $t = f64;
+                <$t as WithDType>::to_cpu_storage_owned($body)
+            }
+            _ => candle_core::bail!(concat!($what, ": only f32 and f64 are supported")),
+        }
+    };
+}
+
 fn slice<'a, T: Real>(storage: &'a CpuStorage, layout: &Layout) -> Result<&'a [T]> {
     let data = T::cpu_storage_as_slice(storage)?;
     match layout.contiguous_offsets() {
@@ -158,11 +176,8 @@ impl CustomOp1 for Softmax {
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
         let n = last_dim(layout);
-        let out = match storage {
-            CpuStorage::F32(_) => CpuStorage::F32(softmax_rows(slice::<f32>(storage, layout)?, n)),
-            CpuStorage::F64(_) => CpuStorage::F64(softmax_rows(slice::<f64>(storage, layout)?, n)),
-            _ => candle_core::bail!("softmax: only f32 and f64 are supported"),
-        };
+        let out =
+            float_storage!(storage, "softmax", T => softmax_rows(slice::<T>(storage, layout)?, n));
         Ok((out, layout.shape().clone()))
     }
 
@@ -186,19 +201,11 @@ impl CustomOp2 for SoftmaxBackward {
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let n = last_dim(l1);
-        let out = match s1 {
-            CpuStorage::F32(_) => CpuStorage::F32(softmax_backward_rows(
-                slice::<f32>(s1, l1)?,
-                slice::<f32>(s2, l2)?,
-                n,
-            )),
-            CpuStorage::F64(_) => CpuStorage::F64(softmax_backward_rows(
-                slice::<f64>(s1, l1)?,
-                slice::<f64>(s2, l2)?,
-                n,
-            )),
-            _ => candle_core::bail!("softmax backward: only f32 and f64 are supported"),
-        };
+        let out = float_storage!(s1, "softmax backward", T => softmax_backward_rows(
+            slice::<T>(s1, l1)?,
+            slice::<T>(s2, l2)?,
+            n,
+        ));
         Ok((out, l1.shape().clone()))
     }
 }
@@ -279,23 +286,13 @@ impl CustomOp2 for MaskedSoftmax {
             );
         }
         let per_batch = heads * rows;
-        let out = match s1 {
-            CpuStorage::F32(_) => CpuStorage::F32(masked_softmax_rows(
-                slice::<f32>(s1, l1)?,
-                slice::<f32>(s2, l2)?,
-                n,
-                per_batch,
-                self.scale,
-            )),
-            CpuStorage::F64(_) => CpuStorage::F64(masked_softmax_rows(
-                slice::<f64>(s1, l1)?,
-                slice::<f64>(s2, l2)?,
-                n,
-                per_batch,
-                self.scale,
-            )),
-            _ => candle_core::bail!("masked softmax: only f32 and f64 are supported"),
-        };
+        let out = float_storage!(s1, "masked softmax", T => masked_softmax_rows(
+            slice::<T>(s1, l1)?,
+            slice::<T>(s2, l2)?,
+            n,
+            per_batch,
+            self.scale,
+        ));
         Ok((out, l1.shape().clone()))
     }
 
@@ -336,21 +333,12 @@ impl CustomOp2 for MaskedSoftmaxBackward {
             out
         }
         let n = last_dim(l1);
-        let out = match s1 {
-            CpuStorage::F32(_) => CpuStorage::F32(run(
-                slice::<f32>(s1, l1)?,
-                slice::<f32>(s2, l2)?,
-                n,
-                self.scale,
-            )),
-            CpuStorage::F64(_) => CpuStorage::F64(run(
-                slice::<f64>(s1, l1)?,
-                slice::<f64>(s2, l2)?,
-                n,
-                self.scale,
-            )),
-            _ => candle_core::bail!("masked softmax backward: only f32 and f64 are supported"),
-        };
+        let out = float_storage!(s1, "masked softmax backward", T => run(
+            slice::<T>(s1, l1)?,
+            slice::<T>(s2, l2)?,
+            n,
+            self.scale,
+        ));
         Ok((out, l1.shape().clone()))
     }
 }
@@ -436,15 +424,11 @@ impl CustomOp1 for LayerNorm {
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
         let n = last_dim(layout);
-        let out = match storage {
-            CpuStorage::F32(_) => {
-                CpuStorage::F32(layer_norm_rows(slice::<f32>(storage, layout)?, n, self.eps))
-            }
-            CpuStorage::F64(_) => {
-                CpuStorage::F64(layer_norm_rows(slice::<f64>(storage, layout)?, n, self.eps))
-            }
-            _ => candle_core::bail!("layer norm: only f32 and f64 are supported"),
-        };
+        let out = float_storage!(storage, "layer norm", T => layer_norm_rows(
+            slice::<T>(storage, layout)?,
+            n,
+            self.eps
+        ));
         Ok((out, layout.shape().clone()))
     }
 
@@ -470,21 +454,12 @@ impl CustomOp2 for LayerNormBackward {
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let n = last_dim(l1);
-        let out = match s1 {
-            CpuStorage::F32(_) => CpuStorage::F32(layer_norm_backward_rows(
-                slice::<f32>(s1, l1)?,
-                slice::<f32>(s2, l2)?,
-                n,
-                self.eps,
-            )),
-            CpuStorage::F64(_) => CpuStorage::F64(layer_norm_backward_rows(
-                slice::<f64>(s1, l1)?,
-                slice::<f64>(s2, l2)?,
-                n,
-                self.eps,
-            )),
-            _ => candle_core::bail!("layer norm backward: only f32 and f64 are supported"),
-        };
+        let out = float_storage!(s1, "layer norm backward", T => layer_norm_backward_rows(
+            slice::<T>(s1, l1)?,
+            slice::<T>(s2, l2)?,
+            n,
+            self.eps,
+        ));
         Ok((out, l1.shape().clone()))
     }
 }
@@ -536,11 +511,7 @@ impl CustomOp1 for Gelu {
     }
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let out = match storage {
-            CpuStorage::F32(_) => CpuStorage::F32(gelu_values(slice::<f32>(storage, layout)?)),
-            CpuStorage::F64(_) => CpuStorage::F64(gelu_values(slice::<f64>(storage, layout)?)),
-            _ => candle_core::bail!("gelu: only f32 and f64 are supported"),
-        };
+        let out = float_storage!(storage, "gelu", T => gelu_values(slice::<T>(storage, layout)?));
         Ok((out, layout.shape().clone()))
     }
 
@@ -564,17 +535,10 @@ impl CustomOp2 for GeluBackward {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let out = match s1 {
-            CpuStorage::F32(_) => CpuStorage::F32(gelu_backward_values(
-                slice::<f32>(s1, l1)?,
-                slice::<f32>(s2, l2)?,
-            )),
-            CpuStorage::F64(_) => CpuStorage::F64(gelu_backward_values(
-                slice::<f64>(s1, l1)?,
-                slice::<f64>(s2, l2)?,
-            )),
-            _ => candle_core::bail!("gelu backward: only f32 and f64 are supported"),
-        };
+        let out = float_storage!(s1, "gelu backward", T => gelu_backward_values(
+            slice::<T>(s1, l1)?,
+            slice::<T>(s2, l2)?,
+        ));
         Ok((out, l1.shape().clone()))
     }
 }
@@ -751,25 +715,14 @@ impl candle_core::CustomOp3 for LinearOp {
                 l3.dims()
             );
         }
-        let out = match s1 {
-            CpuStorage::F32(_) => CpuStorage::F32(gemm_rows(
-                slice::<f32>(s1, l1)?,
-                slice::<f32>(s2, l2)?,
-                slice::<f32>(s3, l3)?,
-                rows,
-                k,
-                n,
-            )),
-            CpuStorage::F64(_) => CpuStorage::F64(gemm_rows(
-                slice::<f64>(s1, l1)?,
-                slice::<f64>(s2, l2)?,
-                slice::<f64>(s3, l3)?,
-                rows,
-                k,
-                n,
-            )),
-            _ => candle_core::bail!("linear: only f32 and f64 are supported"),
-        };
+        let out = float_storage!(s1, "linear", T => gemm_rows(
+            slice::<T>(s1, l1)?,
+            slice::<T>(s2, l2)?,
+            slice::<T>(s3, l3)?,
+            rows,
+            k,
+            n,
+        ));
         Ok((out, Shape::from(with_last_dim(l1.dims(), n))))
     }
 
@@ -1017,29 +970,16 @@ impl candle_core::CustomOp3 for LoraLinearOp {
                 l3.dims()
             );
         }
-        let out = match s1 {
-            CpuStorage::F32(_) => CpuStorage::F32(lora_rows(
-                slice::<f32>(s1, l1)?,
-                slice::<f32>(s2, l2)?,
-                slice::<f32>(s3, l3)?,
-                rows,
-                k,
-                n,
-                r,
-                self.scale,
-            )),
-            CpuStorage::F64(_) => CpuStorage::F64(lora_rows(
-                slice::<f64>(s1, l1)?,
-                slice::<f64>(s2, l2)?,
-                slice::<f64>(s3, l3)?,
-                rows,
-                k,
-                n,
-                r,
-                self.scale,
-            )),
-            _ => candle_core::bail!("lora linear: only f32 and f64 are supported"),
-        };
+        let out = float_storage!(s1, "lora linear", T => lora_rows(
+            slice::<T>(s1, l1)?,
+            slice::<T>(s2, l2)?,
+            slice::<T>(s3, l3)?,
+            rows,
+            k,
+            n,
+            r,
+            self.scale,
+        ));
         Ok((out, Shape::from((rows, n))))
     }
 
@@ -1521,21 +1461,12 @@ impl candle_core::CustomOp3 for AffineLayerNorm {
         if l2.shape().elem_count() != last_dim(l1) || l3.shape().elem_count() != last_dim(l1) {
             candle_core::bail!("layer norm: γ/β do not match the last dimension");
         }
-        let out = match s1 {
-            CpuStorage::F32(_) => CpuStorage::F32(affine_rows(
-                slice::<f32>(s1, l1)?,
-                slice::<f32>(s2, l2)?,
-                slice::<f32>(s3, l3)?,
-                self.eps,
-            )),
-            CpuStorage::F64(_) => CpuStorage::F64(affine_rows(
-                slice::<f64>(s1, l1)?,
-                slice::<f64>(s2, l2)?,
-                slice::<f64>(s3, l3)?,
-                self.eps,
-            )),
-            _ => candle_core::bail!("layer norm: only f32 and f64 are supported"),
-        };
+        let out = float_storage!(s1, "layer norm", T => affine_rows(
+            slice::<T>(s1, l1)?,
+            slice::<T>(s2, l2)?,
+            slice::<T>(s3, l3)?,
+            self.eps,
+        ));
         Ok((out, l1.shape().clone()))
     }
 
@@ -1597,21 +1528,12 @@ impl candle_core::CustomOp3 for AffineLayerNormBackward {
                 .collect();
             layer_norm_backward_rows(x, &scaled, gamma.len(), eps)
         }
-        let out = match s1 {
-            CpuStorage::F32(_) => CpuStorage::F32(run(
-                slice::<f32>(s1, l1)?,
-                slice::<f32>(s2, l2)?,
-                slice::<f32>(s3, l3)?,
-                self.eps,
-            )),
-            CpuStorage::F64(_) => CpuStorage::F64(run(
-                slice::<f64>(s1, l1)?,
-                slice::<f64>(s2, l2)?,
-                slice::<f64>(s3, l3)?,
-                self.eps,
-            )),
-            _ => candle_core::bail!("layer norm backward: only f32 and f64 are supported"),
-        };
+        let out = float_storage!(s1, "layer norm backward", T => run(
+            slice::<T>(s1, l1)?,
+            slice::<T>(s2, l2)?,
+            slice::<T>(s3, l3)?,
+            self.eps,
+        ));
         Ok((out, l1.shape().clone()))
     }
 }
