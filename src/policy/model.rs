@@ -476,7 +476,7 @@ impl PolicyModel {
             let absent = present.affine(-1.0, 1.0)?;
             parts.push((token.broadcast_mul(present)? + missing.broadcast_mul(&absent)?)?);
         }
-        parts.push(queries.contiguous()?);
+        parts.push(queries);
         let mut x = Tensor::cat(&parts, 1)?.broadcast_add(&self.store.get("lm.positions")?)?;
         let scale = c.lora_scale();
         for block in &self.lm_blocks {
