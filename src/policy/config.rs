@@ -47,6 +47,15 @@ pub struct ModelConfig {
     pub action_dim: usize,
     /// Hidden width of the action head MLP. Default 256.
     pub action_head_hidden: usize,
+    /// Whether φ_a also reads, beside the action queries' LM outputs, the flattened projected
+    /// visual tokens and the robot state (with a 1/0 has-state flag): a skip around the LM.
+    /// Default true. OFT has no such skip; its LM is a pre-trained Llama 2 whose attention
+    /// already selects what the action tokens need. This LM is random and frozen but for LoRA,
+    /// and through it the queries carry nothing of the frame: with every parameter trained for
+    /// 1,500 steps on 100 first frames of the world, the predicted chunks were equal to 1e-4
+    /// across frames; with the skip the same training fits them (ARCHITECTURE.md, "The action
+    /// head's skip"). `false` gives OFT's head exactly.
+    pub action_head_skip: bool,
     /// The three hidden widths of h_2D. Default [128, 64, 32] (paper: 1024, 512, 256 on a
     /// 4096-wide LM; the same 4:2:1 ratios at this width).
     pub aux_hidden: [usize; 3],
@@ -84,6 +93,7 @@ impl Default for ModelConfig {
             action_chunk_len: 24,
             action_dim: 7,
             action_head_hidden: 256,
+            action_head_skip: true,
             aux_hidden: [128, 64, 32],
             aux_output_dim: 16,
             aux_dropout: 0.1,
@@ -116,6 +126,22 @@ impl ModelConfig {
     }
 
     /// Width of one flattened action chunk: L·7.
+    /// Width of φ_a's input: the queries' LM outputs, and with the skip the flattened projected
+    /// visual tokens and the robot state plus its has-state flag.
+    pub fn action_head_input(&self) -> usize {
+        let queries = self.action_queries * self.lm_width;
+        if self.action_head_skip {
+            let state = if self.proprio_dim > 0 {
+                self.proprio_dim + 1
+            } else {
+                0
+            };
+            queries + self.num_patches() * self.lm_width + state
+        } else {
+            queries
+        }
+    }
+
     pub fn action_chunk_values(&self) -> usize {
         self.action_chunk_len * self.action_dim
     }

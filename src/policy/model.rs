@@ -2,9 +2,11 @@
 //! positions (trainable in pre-training) +
 //! pre-norm transformer blocks with LoRA), a 2-layer GELU projector to the LM width, a word-level
 //! instruction embedding, an LM block (transformer layers with LoRA) over
-//! [projected visual tokens; instruction tokens; learned action queries], the OFT-style action
-//! head φ_a (MLP on the action queries' outputs → L×7) and the auxiliary head h_2D (3 hidden
-//! layers, GELU, dropout, on the mean of the projected visual tokens → `aux_output_dim`).
+//! [projected visual tokens; instruction tokens; robot state; learned action queries], the
+//! OFT-style action head φ_a (MLP on the action queries' outputs → L×7; by default it also
+//! reads the flattened projected visual tokens and the robot state, a skip around the LM:
+//! `ModelConfig::action_head_skip`) and the auxiliary head h_2D (3 hidden layers, GELU,
+//! dropout, on the mean of the projected visual tokens → `aux_output_dim`).
 //!
 //! Shapes: patches `(B, N, P·P·3)`, visual tokens `(B, N, vision_width)`, projected `(B, N,
 //! lm_width)`, LM sequence `(B, N + T + Q, lm_width)`, action chunk `(B, L·7)` step-major.
@@ -215,7 +217,7 @@ impl PolicyModel {
             s,
             "action_head",
             &[
-                c.action_queries * c.lm_width,
+                c.action_head_input(),
                 c.action_head_hidden,
                 c.action_chunk_values(),
             ],
@@ -487,8 +489,18 @@ impl PolicyModel {
         let query_out = x
             .narrow(1, start, c.action_queries)?
             .reshape((b, c.action_queries * c.lm_width))?;
+        let head_input = if c.action_head_skip {
+            let mut inputs = vec![query_out, projected.flatten_from(1)?];
+            if let Some((state, present)) = &batch.proprio {
+                inputs.push(state.clone());
+                inputs.push(present.reshape((b, 1))?);
+            }
+            Tensor::cat(&inputs, 1)?
+        } else {
+            query_out
+        };
         self.action_head
-            .forward(&self.store, &query_out, 0.0, &mut Mode::Eval)
+            .forward(&self.store, &head_input, 0.0, &mut Mode::Eval)
     }
 
     /// Predicted chunks for a batch of frames: `L` actions of 7 normalized values each.

@@ -259,6 +259,43 @@ fn bc_and_cotraining_losses_fall() {
     assert!(error.contains("sample 0: field `aux_target`"), "{error}");
 }
 
+/// The xy moves of the first action of every chunk, and their mean absolute error against
+/// `model`'s predictions.
+fn first_move_error(model: &PolicyModel, data: &PolicyDataset) -> (f64, Vec<Vec<f32>>) {
+    let mut predictions = Vec::new();
+    let mut targets = Vec::new();
+    for s in &data.samples {
+        let chunk = model
+            .predict(&s.image, &s.instruction, s.proprio.as_deref())
+            .unwrap();
+        predictions.push(chunk[0][..2].to_vec());
+        targets.push(s.action_chunk.as_ref().unwrap()[..2].to_vec());
+    }
+    (mean_abs_error(&predictions, &targets), targets)
+}
+
+#[test]
+fn the_action_head_reads_the_frame() {
+    // Chunks that only the frame tells apart: one instruction, no robot state.
+    let mut data = dataset(48, 21);
+    for s in &mut data.samples {
+        s.instruction = INSTRUCTIONS[0].to_string();
+        s.proprio = None;
+    }
+    let config = BcConfig {
+        train: train(300, 21),
+        synthetic_fraction: 0.0,
+    };
+    let (model, _) = bc(&fresh_model(21), &data, None, &config, &mut |_| {}).unwrap();
+    let (error, targets) = first_move_error(&model, &data);
+    let mean = column_mean(&targets);
+    let baseline = mean_abs_error(&vec![mean; targets.len()], &targets);
+    assert!(
+        error < 0.5 * baseline,
+        "first-move error {error:.4} against {baseline:.4} for the mean"
+    );
+}
+
 #[test]
 fn no_geometric_path_ablation_trains_h2d_on_another_width() {
     let mut data = dataset(128, 7);
