@@ -1,7 +1,7 @@
 """PyTorch baseline for `benches/policy.rs`: the same mini OpenVLA-OFT policy as
 `src/policy/model.rs` (patch embedding + pre-norm transformer φ_v with LoRA, GELU projector,
 instruction embedding, LM block with LoRA over [visual; instruction; proprio; action queries], OFT action
-head, h_2D with dropout), the same trainable set as Stage 2 (LoRA on φ_v and the LM, projector,
+head with the skip to the projected visual tokens and the robot state, h_2D with dropout), the same trainable set as Stage 2 (LoRA on φ_v and the LM, projector,
 action queries, both heads), the same loss (L1 + λ·squared L2) and AdamW with a cosine schedule,
 trained on CPU with batch 16. Prints one JSON line: {"steps_per_s": ..., "threads": ...}.
 
@@ -93,9 +93,13 @@ class Policy(nn.Module):
             [Block(c["lm_width"], c["lm_heads"], c["mlp_ratio"], r, a) for _ in range(c["lm_depth"])]
         )
         self.lm_norm = nn.LayerNorm(c["lm_width"])
-        self.action_head = mlp(
-            [c["action_queries"] * c["lm_width"], c["action_head_hidden"], c["action_chunk_len"] * c["action_dim"]], 0.0
-        )
+        # With the skip (ModelConfig::action_head_skip) the head also reads the flattened projected
+        # visual tokens and the robot state with its has-state flag.
+        self.skip = c.get("action_head_skip", False)
+        head_in = c["action_queries"] * c["lm_width"]
+        if self.skip:
+            head_in += self.n * c["lm_width"] + (self.proprio + 1 if self.proprio else 0)
+        self.action_head = mlp([head_in, c["action_head_hidden"], c["action_chunk_len"] * c["action_dim"]], 0.0)
         if self.proprio:
             # OFT's proprio projector: one LM token from the robot state.
             self.proprio_projector = mlp([self.proprio, c["lm_width"], c["lm_width"]], 0.0)
@@ -125,7 +129,13 @@ class Policy(nn.Module):
             seq = block(seq, mask)
         seq = self.lm_norm(seq)
         start = self.n + self.c["max_instruction_tokens"] + (1 if self.proprio else 0)
-        actions = self.action_head(seq[:, start:].reshape(b, -1))
+        head = seq[:, start:].reshape(b, -1)
+        if self.skip:
+            extra = [head, projected.reshape(b, -1)]
+            if self.proprio:
+                extra += [state, torch.ones(b, 1)]
+            head = torch.cat(extra, 1)
+        actions = self.action_head(head)
         return actions, aux
 
 
