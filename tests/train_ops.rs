@@ -425,14 +425,26 @@ task = "cup_coaster"
     let scripted = cell("scripted");
     assert_eq!(scripted["n"], 3);
     assert!(scripted["succ"].as_u64().unwrap() >= 2, "{scripted}");
+    let zero = cell("zero");
     assert_eq!(
-        cell("zero"),
-        serde_json::json!({"succ": 0, "n": 2, "rate": 0.0})
+        (&zero["succ"], &zero["n"], &zero["rate"]),
+        (
+            &serde_json::json!(0),
+            &serde_json::json!(2),
+            &serde_json::json!(0.0)
+        )
+    );
+    // The zero policy never moves: the grasp point stays far (this camera's scenes, 3 s).
+    assert!(zero["approach_cm"].as_f64().unwrap() > 10.0, "{zero}");
+    assert!(
+        scripted["approach_cm"].as_f64().unwrap() < 1.0,
+        "{scripted}"
     );
     let zero_log = read_json(&project, "store", &nodes["zero"].1["trials"]);
     assert_eq!(zero_log["log"][0]["outcome"], "missed_grasp");
     assert_eq!(zero_log["log"][0]["steps"], 30);
     let recorded = cell("recorded");
+    assert!(recorded.get("approach_cm").is_none(), "{recorded}");
     assert_eq!(recorded["succ"], 2);
     assert_eq!(recorded["n"], 3);
     assert!((recorded["rate"].as_f64().unwrap() - 200.0 / 3.0).abs() < 1e-9);

@@ -75,6 +75,12 @@ pub struct TrialLog {
     /// Free text, e.g. the experimenter's remark.
     #[serde(default)]
     pub note: Option<String>,
+    /// Simulated trials: the closest the TCP came to the object's grasp point (its position
+    /// raised by the task's grasp height, where the scripted operator closes), metres. A
+    /// graded signal where every trial fails: it tells a policy that reaches the object but
+    /// misses the ±2 cm grasp window from one that goes elsewhere.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub closest_approach_m: Option<f64>,
 }
 
 /// The result of N trials of one method on one task: one table cell.
@@ -90,6 +96,9 @@ pub struct EvalResult {
     pub successes: usize,
     /// successes / trials, in [0, 1].
     pub success_rate: f64,
+    /// Mean of the trials' `closest_approach_m`, where they have one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mean_closest_approach_m: Option<f64>,
     pub log: Vec<TrialLog>,
 }
 
@@ -101,6 +110,9 @@ impl EvalResult {
             .filter(|t| t.outcome == TrialOutcome::Success)
             .count();
         let trials = log.len();
+        let approaches: Vec<f64> = log.iter().filter_map(|t| t.closest_approach_m).collect();
+        let mean_closest_approach_m = (!approaches.is_empty())
+            .then(|| approaches.iter().sum::<f64>() / approaches.len() as f64);
         Self {
             method: method.to_string(),
             task,
@@ -112,6 +124,7 @@ impl EvalResult {
             } else {
                 successes as f64 / trials as f64
             },
+            mean_closest_approach_m,
             log,
         }
     }
@@ -225,10 +238,14 @@ pub fn run_trial(
     let mut primitives = Vec::new();
     let mut visuals = Vec::new();
     let mut steps = 0;
+    let grasp_height_m = initial.task.object().grasp_height_m;
+    let mut closest_approach_m = f64::INFINITY;
     while steps < max_steps && !world.state.success() {
         state_primitives(arm.as_ref(), &world.state, &mut visuals, &mut primitives);
         let image = renderer.render(&camera, &primitives, &style);
         let tcp = world.tcp();
+        closest_approach_m =
+            closest_approach_m.min(grasp_point_distance(&world.state, &tcp, grasp_height_m));
         let observation = Observation {
             image: &image,
             instruction,
@@ -249,6 +266,11 @@ pub fn run_trial(
         steps += 1;
     }
     let outcome = classify(&world.state);
+    closest_approach_m = closest_approach_m.min(grasp_point_distance(
+        &world.state,
+        &world.tcp(),
+        grasp_height_m,
+    ));
     Ok((
         TrialLog {
             trial,
@@ -256,9 +278,21 @@ pub fn run_trial(
             outcome,
             steps: Some(steps),
             note: None,
+            closest_approach_m: Some(closest_approach_m),
         },
         world.state,
     ))
+}
+
+/// Distance of the TCP to the object's grasp point: its position raised by `grasp_height_m`.
+fn grasp_point_distance(
+    state: &TabletopState,
+    tcp: &nalgebra::Isometry3<f64>,
+    grasp_height_m: f64,
+) -> f64 {
+    let mut grasp_point = state.object_pose.translation.vector;
+    grasp_point.z += grasp_height_m;
+    (tcp.translation.vector - grasp_point).norm()
 }
 
 /// Evaluates `policy` on `task` over the shared initial states.
@@ -377,10 +411,13 @@ mod tests {
                 .collect();
             assert_eq!(result.trials, 30);
             eprintln!(
-                "{task}: {}/{} ({failures:?})",
-                result.successes, result.trials
+                "{task}: {}/{}, closest approach {:?} m ({failures:?})",
+                result.successes, result.trials, result.mean_closest_approach_m
             );
             assert!(result.success_rate >= 0.95, "{task}: {failures:?}");
+            // The operator closes at the grasp point, up to its 4 mm grasp noise and offset.
+            let approach = result.mean_closest_approach_m.unwrap();
+            assert!(approach < 0.01, "{task}: closest approach {approach} m");
         }
     }
 
@@ -408,6 +445,11 @@ mod tests {
                     .iter()
                     .all(|t| t.outcome == TrialOutcome::MissedGrasp)
             );
+            // It never leaves the start pose, well above and away from every object.
+            for t in &result.log {
+                let approach = t.closest_approach_m.unwrap();
+                assert!(approach > 0.1, "{task}: closest approach {approach} m");
+            }
         }
     }
 

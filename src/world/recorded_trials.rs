@@ -86,6 +86,7 @@ impl RecordedTrials {
                 outcome: t.outcome,
                 steps: t.steps,
                 note: t.note.clone(),
+                closest_approach_m: None,
             })
             .collect();
         let source = self.source.as_deref().unwrap_or("recorded trials");

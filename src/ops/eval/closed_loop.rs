@@ -1,8 +1,9 @@
 //! `eval.closed_loop`: N trials of one policy on one task with the paper's protocol (receding
 //! horizon at 10 Hz, 30 s timeout, seeded initial states shared by every method), or recorded
 //! real-robot trials read into the same result. Outputs `success` (the table cell,
-//! `{"succ", "n", "rate"}` with the rate in percent) and `trials` (the per-trial log: outcome,
-//! which names the failure reason, steps, seed).
+//! `{"succ", "n", "rate", "approach_cm"?}`: the rate in percent, the mean closest approach to
+//! the grasp point for simulated trials) and `trials` (the per-trial log: outcome, which names
+//! the failure reason, steps, seed, closest approach).
 
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
@@ -102,6 +103,10 @@ pub struct SuccessCell {
     pub n: usize,
     /// Percent.
     pub rate: f64,
+    /// Simulated trials: the mean closest approach of the TCP to the object's grasp point, cm
+    /// (`world::EvalResult::mean_closest_approach_m`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub approach_cm: Option<f64>,
 }
 
 pub struct ClosedLoop;
@@ -180,6 +185,7 @@ impl TypedOp for ClosedLoop {
             succ: result.successes,
             n: result.trials,
             rate: 100.0 * result.success_rate,
+            approach_cm: result.mean_closest_approach_m.map(|m| 100.0 * m),
         };
         ctx.log(format!(
             "{}: {}/{} on {}",
