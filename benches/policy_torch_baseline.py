@@ -1,8 +1,9 @@
 """PyTorch baseline for `benches/policy.rs`: the same mini OpenVLA-OFT policy as
 `src/policy/model.rs` (patch embedding + pre-norm transformer φ_v with LoRA, GELU projector,
-instruction embedding, LM block with LoRA over [visual; instruction; proprio; action queries], OFT action
-head with the skip to the projected visual tokens and the robot state, h_2D with dropout), the same trainable set as Stage 2 (LoRA on φ_v and the LM, projector,
-action queries, both heads), the same loss (L1 + λ·squared L2) and AdamW with a cosine schedule,
+instruction embedding, LM block with LoRA over [visual; instruction; proprio; action queries],
+OFT action head with the skip to the projected visual tokens and the robot state, h_2D with
+dropout), the same trainable set as Stage 2 (LoRA on φ_v and the LM, projector, action
+queries, both heads), the same loss (L1 + λ·squared L2) and AdamW with a cosine schedule,
 trained on CPU with batch 16. Prints one JSON line: {"steps_per_s": ..., "threads": ...}.
 
 With --serve it instead prints "ready" after a warm-up round, then for every line read from

@@ -53,8 +53,8 @@ pub struct ModelConfig {
     /// already selects what the action tokens need. This LM is random and frozen but for LoRA,
     /// and through it the queries carry nothing of the frame: with every parameter trained for
     /// 1,500 steps on 100 first frames of the world, the predicted chunks were equal to 1e-4
-    /// across frames; with the skip the same training fits them (ARCHITECTURE.md, "The action
-    /// head's skip"). `false` gives OFT's head exactly.
+    /// across frames; with the projected visual tokens in φ_a's input the same training fits
+    /// them (ARCHITECTURE.md, "The action head's skip"). `false` gives OFT's head exactly.
     pub action_head_skip: bool,
     /// The three hidden widths of h_2D. Default [128, 64, 32] (paper: 1024, 512, 256 on a
     /// 4096-wide LM; the same 4:2:1 ratios at this width).
@@ -125,7 +125,6 @@ impl ModelConfig {
             + self.action_queries
     }
 
-    /// Width of one flattened action chunk: L·7.
     /// Width of φ_a's input: the queries' LM outputs, and with the skip the flattened projected
     /// visual tokens and the robot state plus its has-state flag.
     pub fn action_head_input(&self) -> usize {
@@ -142,6 +141,7 @@ impl ModelConfig {
         }
     }
 
+    /// Width of one flattened action chunk: L·7.
     pub fn action_chunk_values(&self) -> usize {
         self.action_chunk_len * self.action_dim
     }
