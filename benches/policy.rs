@@ -217,7 +217,8 @@ fn mini_table_estimate() {
     });
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let episodes: Vec<IdmEpisode> = (0..25)
-        .map(|_| IdmEpisode {
+        .map(|episode| IdmEpisode {
+            episode,
             frames: (0..60)
                 .map(|i| images[(i + rng.random_range(0..4)) % images.len()].clone())
                 .collect(),

@@ -248,11 +248,22 @@ n_real = 2
     for (node, count) in [("real_all", 3), ("real_two", 2)] {
         let path = built.path(node, "dataset");
         let dataset = TrainingDataset::load(&path).unwrap();
-        // OFT's drop rule: T steps give T − 1 transitions and T − 1 − (L − 1) chunk starts.
+        // Padded tails: every one of the T − 1 transitions starts a chunk, but for the idle
+        // ones (the operator's pauses and waits).
         let expected: usize = episodes[..count]
             .iter()
-            .map(|e| (e.steps.len() - 1).saturating_sub(23))
+            .map(|e| {
+                let actions = gra_repro::episode::episode_delta_actions(e);
+                (0..actions.len())
+                    .filter(|&t| !gra_repro::episode::real_dataset::is_idle_step(e, &actions, t))
+                    .count()
+            })
             .sum();
+        let transitions: usize = episodes[..count].iter().map(|e| e.steps.len() - 1).sum();
+        assert!(
+            expected < transitions,
+            "the operator pauses in some episode"
+        );
         assert_eq!(dataset.len(), expected, "{node}");
         assert_eq!(dataset.info.chunk_length, 24);
         assert_eq!(dataset.info.horizon, 8);
@@ -372,7 +383,11 @@ image_height = 8
     assert_eq!(syn.info.chunk_length, 0);
     let with_actions = TrainingDataset::load(&built.path("syn_actions", "dataset")).unwrap();
     assert_eq!(with_actions.info.chunk_length, 24);
-    assert!(with_actions.len() <= 2 * (80 - 23) && !with_actions.is_empty());
+    assert!(
+        with_actions.len() <= 2 * 80 && !with_actions.is_empty(),
+        "{}",
+        with_actions.len()
+    );
     assert!(with_actions.info.action_stats.is_some());
     assert_bitwise_in_a_fresh_store(&built);
 }

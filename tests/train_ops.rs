@@ -9,7 +9,8 @@ use crate::support::Project;
 use gra_repro::episode::action_chunks::episode_delta_actions;
 use gra_repro::episode::waypoint_projection::project_base_point;
 use gra_repro::episode::{
-    RealDatasetParams, SynDatasetParams, SynVideo, build_real_dataset, build_syn_dataset,
+    ChunkParams, RealDatasetParams, SynDatasetParams, SynVideo, TailRule, build_real_dataset,
+    build_syn_dataset,
 };
 use gra_repro::store::{Digest, Store};
 use gra_repro::world::arm::ArmKinematics;
@@ -61,9 +62,16 @@ fn data_files() -> &'static BTreeMap<&'static str, Vec<u8>> {
                 pseudo_actions: Some(episode_delta_actions(e)),
             })
             .collect();
+        // OFT's drop rule here: the episodes are cut at 60 steps, in the slow final approach,
+        // and dropping the last 23 keeps the frames where the arm travels (Stage 1 then beats
+        // the mean within 300 steps at 16×16; with every frame it does not).
         let syn_params = SynDatasetParams {
             image_width: 16,
             image_height: 16,
+            chunk: ChunkParams {
+                tail: TailRule::Drop,
+                ..ChunkParams::default()
+            },
             ..SynDatasetParams::default()
         };
         let syn = build_syn_dataset(&videos, &syn_params, None).unwrap();

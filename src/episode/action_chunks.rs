@@ -31,7 +31,10 @@ pub enum TailRule {
 pub struct ChunkParams {
     /// Chunk length L (default 24).
     pub length: usize,
-    /// Default `drop` (OFT).
+    /// Default `pad_neutral`. OFT's `drop` suits recordings that run on after the task is done;
+    /// the simulated teleop stops as soon as the operator has retreated, so dropping the last
+    /// L−1 = 23 transitions would cut the place, the release and the retreat out of every
+    /// episode (replaying the dropped dataset's own labels then fails every episode).
     pub tail: TailRule,
 }
 
@@ -39,7 +42,7 @@ impl Default for ChunkParams {
     fn default() -> Self {
         Self {
             length: 24,
-            tail: TailRule::Drop,
+            tail: TailRule::PadNeutral,
         }
     }
 }

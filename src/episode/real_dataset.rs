@@ -1,5 +1,6 @@
 //! Builds the real training dataset from teleoperation episodes and the calibrated camera.
-//! One sample per chunk start t (see `action_chunks` for the tail rule) with: the frame at t
+//! One sample per chunk start t (see `action_chunks` for the tail rule; idle steps start none,
+//! see [`is_idle_step`]) with: the frame at t
 //! resized to the model resolution, the instruction id, the normalized chunk of L actions
 //! starting at t, the K future waypoints y^r_t = (p_{t+1} … p_{t+K}) — the recorded EE
 //! positions projected through the camera, in normalized image coordinates, the last step
@@ -30,6 +31,14 @@ pub struct RealDatasetParams {
     pub horizon: usize,
     pub chunk: ChunkParams,
     pub normalization: NormalizationParams,
+    /// No sample starts at an idle step (default true): one where the arm does not move, the
+    /// gripper command repeats the previous one and the fingers stay still. These are the
+    /// operator's pauses and waits; OpenVLA filters the same "no-op" transitions out of its
+    /// LIBERO data before OFT trains on it (`regenerate_libero_dataset.py`). Kept, they teach
+    /// a policy executed one action at a time to stand still where the operator paused: the
+    /// state does not change, so neither does the prediction. Idle steps still appear inside
+    /// the chunks of the samples before them.
+    pub skip_idle: bool,
 }
 
 impl Default for RealDatasetParams {
@@ -40,8 +49,31 @@ impl Default for RealDatasetParams {
             horizon: 8,
             chunk: ChunkParams::default(),
             normalization: NormalizationParams::default(),
+            skip_idle: true,
         }
     }
+}
+
+/// Below these the arm counts as still: 0.1 mm (the scripted operator's command noise alone is
+/// up to 1 mm per axis) and 1 mrad per step.
+const IDLE_TRANSLATION_M: f64 = 1e-4;
+const IDLE_ROTATION_RAD: f64 = 1e-3;
+
+/// Whether transition `t` of `episode` (raw delta actions `actions`) is idle: no motion, the
+/// same gripper command as the transition before, and the fingers still.
+pub fn is_idle_step(episode: &Episode, actions: &[[f64; 7]], t: usize) -> bool {
+    let a = &actions[t];
+    let translation = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+    let rotation = a[3].abs().max(a[4].abs()).max(a[5].abs());
+    let same_command = t == 0 || actions[t - 1][6] == a[6];
+    let fingers_still = match (episode.steps.get(t), episode.steps.get(t + 1)) {
+        (Some(now), Some(next)) => (next.gripper_width_m - now.gripper_width_m).abs() < 1e-6,
+        _ => true,
+    };
+    translation < IDLE_TRANSLATION_M
+        && rotation < IDLE_ROTATION_RAD
+        && same_command
+        && fingers_still
 }
 
 pub(crate) fn check_resolution(
@@ -130,6 +162,9 @@ pub fn build_real_dataset(
         };
         let last = episode.steps.len().saturating_sub(1);
         for t in chunk_starts(actions.len(), &params.chunk) {
+            if params.skip_idle && is_idle_step(episode, &actions, t) {
+                continue;
+            }
             samples.push((e, t));
             dataset.episode_index.push(e as u32);
             dataset.step_index.push(t as u32);
@@ -240,6 +275,48 @@ mod tests {
             frame.get(px5[0].round() as u32, px5[1].round() as u32),
             [220, 40, 30]
         );
+    }
+
+    #[test]
+    fn no_row_starts_at_an_idle_step() {
+        let mut episodes = episodes();
+        // The operator pauses for two steps at step 10: the same pose, fingers and command.
+        let pause = episodes[0].steps[10].clone();
+        episodes[0].steps.insert(10, pause.clone());
+        episodes[0].steps.insert(10, pause);
+        let camera = episodes[0].camera.clone();
+        let params = RealDatasetParams {
+            image_width: 8,
+            image_height: 8,
+            ..Default::default()
+        };
+        assert!(params.skip_idle);
+        let skipped = build_real_dataset(&episodes, &camera, &params, None).unwrap();
+        let kept = build_real_dataset(
+            &episodes,
+            &camera,
+            &RealDatasetParams {
+                skip_idle: false,
+                ..params.clone()
+            },
+            None,
+        )
+        .unwrap();
+        // 31 + 29 + 29 transitions, every one a row when idle steps are kept.
+        assert_eq!(kept.len(), 89);
+        assert_eq!(skipped.len(), 87);
+        let starts: Vec<u32> = (0..skipped.len())
+            .filter(|&i| skipped.episode_index[i] == 0)
+            .map(|i| skipped.step_index[i])
+            .collect();
+        assert!(!starts.contains(&10) && !starts.contains(&11), "{starts:?}");
+        assert!(starts.contains(&9) && starts.contains(&12));
+        // The rows before the pause still see it inside their chunks, and both datasets share
+        // the statistics of every transition.
+        assert_eq!(skipped.info.action_stats, kept.info.action_stats);
+        let actions = episode_delta_actions(&episodes[0]);
+        assert!(is_idle_step(&episodes[0], &actions, 10));
+        assert!(!is_idle_step(&episodes[0], &actions, 9));
     }
 
     #[test]

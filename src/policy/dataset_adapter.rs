@@ -169,7 +169,8 @@ pub fn idm_episodes(dataset: &TrainingDataset, width: u32, height: u32) -> Resul
     Ok(consecutive_runs(dataset)
         .into_iter()
         .filter(|(_, rows)| rows.len() >= 2)
-        .map(|(_, rows)| IdmEpisode {
+        .map(|(episode, rows)| IdmEpisode {
+            episode,
             frames: rows
                 .iter()
                 .map(|&i| row_image(dataset, i, width, height))

@@ -17,10 +17,14 @@ use super::regressor::{FeatureRegressor, RegressionLoss, RegressorFit, split_rng
 use super::train_loop::{Progress, TrainReport};
 use crate::image::RgbImage;
 
-/// One real episode for the IDM: frames and the normalized action taken between frame t and
-/// t + 1 (`actions.len() == frames.len() - 1`).
+/// A run of consecutive frames of one real episode for the IDM: the frames and the normalized
+/// action taken between frame t and t + 1 (`actions.len() == frames.len() - 1`). An episode
+/// may give several runs (a dataset that skips idle rows has gaps); the 80/20 split keeps all
+/// runs of one episode on one side.
 #[derive(Clone, Debug, PartialEq)]
 pub struct IdmEpisode {
+    /// Index of the source episode.
+    pub episode: u32,
     pub frames: Vec<RgbImage>,
     pub actions: Vec<[f32; 7]>,
 }
@@ -78,8 +82,8 @@ pub struct IdmModel {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct IdmReport {
     pub train: TrainReport,
-    /// Indices of the episodes held out.
-    pub validation_episodes: Vec<usize>,
+    /// Indices of the source episodes held out (`IdmEpisode::episode`).
+    pub validation_episodes: Vec<u32>,
     /// Mean L1 on the held-out transitions, normalized units.
     pub validation_l1: f64,
     /// Mean L1 of predicting the training mean on the held-out transitions (the floor to beat).
@@ -129,27 +133,30 @@ pub fn train_idm(
             });
         }
     }
-    let validation_count = (config.validation_fraction * episodes.len() as f64).round() as usize;
-    if episodes.len() < 2 || validation_count == 0 || validation_count >= episodes.len() {
+    let mut sources: Vec<u32> = episodes.iter().map(|e| e.episode).collect();
+    sources.sort_unstable();
+    sources.dedup();
+    let validation_count = (config.validation_fraction * sources.len() as f64).round() as usize;
+    if sources.len() < 2 || validation_count == 0 || validation_count >= sources.len() {
         return Err(PolicyError::Dataset {
             name: "idm episodes",
             message: format!(
                 "{} episodes cannot be split {}/{} by episode; give at least 2 and a fraction \
                  that leaves both sides non-empty",
-                episodes.len(),
+                sources.len(),
                 1.0 - config.validation_fraction,
                 config.validation_fraction
             ),
         });
     }
-    let mut order: Vec<usize> = (0..episodes.len()).collect();
+    let mut order = sources;
     order.shuffle(&mut split_rng(config.seed));
     let mut validation_episodes = order[..validation_count].to_vec();
     validation_episodes.sort_unstable();
     let (mut train_x, mut train_y, mut val_x, mut val_y) = (vec![], vec![], vec![], vec![]);
-    for (i, episode) in episodes.iter().enumerate() {
+    for episode in episodes {
         let features = pair_features(encoder, &episode.frames, config.features)?;
-        let held_out = validation_episodes.binary_search(&i).is_ok();
+        let held_out = validation_episodes.binary_search(&episode.episode).is_ok();
         for (x, y) in features.into_iter().zip(&episode.actions) {
             if held_out {
                 val_x.push(x);

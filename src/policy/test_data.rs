@@ -86,8 +86,8 @@ pub fn dataset(count: usize, seed: u64) -> PolicyDataset {
 /// 0.1 of the image), the goal fixed.
 pub fn idm_episodes(count: usize, length: usize, seed: u64) -> Vec<IdmEpisode> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    (0..count)
-        .map(|_| {
+    (0..count as u32)
+        .map(|episode| {
             let goal = [rng.random_range(0.2..0.8), rng.random_range(0.2..0.8)];
             let mut object = [rng.random_range(0.3..0.7), rng.random_range(0.3..0.7)];
             let mut frames = vec![render(object, goal, &mut rng)];
@@ -103,7 +103,11 @@ pub fn idm_episodes(count: usize, length: usize, seed: u64) -> Vec<IdmEpisode> {
                 object = next;
                 frames.push(render(object, goal, &mut rng));
             }
-            IdmEpisode { frames, actions }
+            IdmEpisode {
+                episode,
+                frames,
+                actions,
+            }
         })
         .collect()
 }

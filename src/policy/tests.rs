@@ -471,3 +471,43 @@ fn gradients_of_heads_and_lora_match_finite_differences() {
         }
     }
 }
+
+#[test]
+fn the_idm_split_keeps_every_run_of_an_episode_on_one_side() {
+    // Six episodes, each cut into two runs of consecutive frames (as a dataset that skips
+    // idle rows leaves them): the 80/20 split is over the six episodes, not the twelve runs.
+    let config = ModelConfig {
+        image_width_px: super::test_data::SIZE,
+        image_height_px: super::test_data::SIZE,
+        vision_width: 16,
+        lm_width: 16,
+        vision_heads: 2,
+        lm_heads: 2,
+        ..ModelConfig::default()
+    };
+    let model = PolicyModel::new(config, tokenizer(), 0).unwrap();
+    let mut runs = Vec::new();
+    for episode in idm_episodes(6, 8, 4) {
+        runs.push(IdmEpisode {
+            episode: episode.episode,
+            frames: episode.frames[..4].to_vec(),
+            actions: episode.actions[..3].to_vec(),
+        });
+        runs.push(IdmEpisode {
+            episode: episode.episode,
+            frames: episode.frames[4..].to_vec(),
+            actions: episode.actions[4..].to_vec(),
+        });
+    }
+    let idm_config = IdmConfig {
+        epochs: 1,
+        validation_fraction: 1.0 / 3.0,
+        ..IdmConfig::default()
+    };
+    let (_, report) = train_idm(&model, &runs, &idm_config, &mut |_| {}).unwrap();
+    assert_eq!(report.validation_episodes.len(), 2, "{report:?}");
+    assert!(report.validation_episodes.iter().all(|&e| e < 6));
+    // One episode cannot be split, however many runs it has.
+    let one: Vec<IdmEpisode> = runs.iter().filter(|r| r.episode == 0).cloned().collect();
+    assert!(train_idm(&model, &one, &idm_config, &mut |_| {}).is_err());
+}

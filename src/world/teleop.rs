@@ -182,4 +182,113 @@ mod tests {
                 .any(|s| s.action[6] == 0.0 && (s.gripper_width_m - 0.05).abs() < 0.004)
         );
     }
+
+    /// Replays, open loop, the first action of every dataset row of an episode from the
+    /// episode's own initial state.
+    struct ReplayRows {
+        actions: Vec<[f64; 7]>,
+    }
+
+    impl crate::world::evaluate::Policy for ReplayRows {
+        fn name(&self) -> &str {
+            "replay"
+        }
+        fn reset(&mut self, _task: Task, _seed: u64) -> Result<(), WorldError> {
+            Ok(())
+        }
+        fn act(
+            &mut self,
+            observation: &crate::world::evaluate::Observation<'_>,
+        ) -> Result<Vec<[f64; 7]>, WorldError> {
+            // Past the rows: stand still, the gripper held.
+            let mut still = [0.0; 7];
+            still[6] = self.actions.last().expect("rows")[6];
+            Ok(vec![
+                self.actions.get(observation.step).copied().unwrap_or(still),
+            ])
+        }
+    }
+
+    /// How many of the episodes the rows of `chunk`-chunked datasets replay to a success.
+    fn replayed_successes(
+        arm: &Arc<dyn ArmKinematics>,
+        episodes: &[Episode],
+        camera: &Camera,
+        chunk: crate::episode::ChunkParams,
+    ) -> usize {
+        use crate::episode::{RealDatasetParams, build_real_dataset};
+        use crate::world::evaluate::{EvalParams, TrialOutcome, run_trial};
+        let dataset_params = RealDatasetParams {
+            image_width: 16,
+            image_height: 16,
+            chunk,
+            skip_idle: false,
+            ..RealDatasetParams::default()
+        };
+        let dataset = build_real_dataset(episodes, camera, &dataset_params, None).unwrap();
+        let stats = dataset.info.action_stats.clone().unwrap();
+        let row_floats = dataset.info.chunk_length * 7;
+        let eval = EvalParams::default();
+        let mut renderer = Renderer::new();
+        let mut successes = 0;
+        for (e, _) in episodes.iter().enumerate() {
+            let actions = (0..dataset.len())
+                .filter(|&row| dataset.episode_index[row] as usize == e)
+                .map(|row| {
+                    let first = &dataset.actions[row * row_floats..row * row_floats + 7];
+                    stats.unnormalize(&std::array::from_fn(|d| f64::from(first[d])))
+                })
+                .collect();
+            let seed = trial_seed(TELEOP_SEED_SALT, Task::CubePad, e);
+            let initial = SceneParams::default()
+                .sample(
+                    Task::CubePad,
+                    arm.rest_posture_rad(),
+                    arm.joint_limits_rad(),
+                    seed,
+                )
+                .unwrap();
+            let mut replay = ReplayRows { actions };
+            let (log, _) = run_trial(
+                &mut replay,
+                arm,
+                camera,
+                &initial,
+                e,
+                seed,
+                &eval,
+                &mut renderer,
+            )
+            .unwrap();
+            successes += usize::from(log.outcome == TrialOutcome::Success);
+        }
+        successes
+    }
+
+    #[test]
+    fn the_dataset_labels_replay_the_episodes() {
+        // The training labels (normalized, then un-normalized) executed one per step from each
+        // episode's initial state place the cube again. OFT's drop-tail rule cuts the release
+        // out of episodes that end when the task is done, so its rows replay no success.
+        use crate::episode::{ChunkParams, TailRule};
+        let arm: Arc<dyn ArmKinematics> = Arc::new(UrdfArm::fr3().unwrap());
+        let camera = default_camera().unwrap();
+        let params = TeleopParams {
+            episodes: 6,
+            image_width: 16,
+            image_height: 16,
+            ..TeleopParams::default()
+        };
+        let episodes = record_episodes(&arm, &camera, None, Task::CubePad, &params).unwrap();
+        let padded = ChunkParams::default();
+        assert_eq!(padded.tail, TailRule::PadNeutral);
+        let dropped = ChunkParams {
+            tail: TailRule::Drop,
+            ..padded
+        };
+        let padded_successes = replayed_successes(&arm, &episodes, &camera, padded);
+        let dropped_successes = replayed_successes(&arm, &episodes, &camera, dropped);
+        assert!(padded_successes >= 5, "{padded_successes}/6");
+        assert_eq!(dropped_successes, 0);
+    }
 }

@@ -28,9 +28,14 @@ pub struct Params {
     /// Waypoint horizon K (default 8, the paper's).
     #[serde(default = "default_horizon")]
     pub horizon: usize,
-    /// Chunk length L (default 24) and tail rule (default `drop`, OFT's).
+    /// Chunk length L (default 24) and tail rule (default `pad_neutral`; OFT's `drop` would cut
+    /// the release out of episodes that stop when the task is done, as the simulated teleop's do).
     #[serde(default)]
     pub chunk: ChunkParams,
+    /// No sample starts at an idle step: no motion, the same gripper command, the fingers still
+    /// (default true; OpenVLA's no-op filter).
+    #[serde(default = "default_true")]
+    pub skip_idle: bool,
     /// Gripper handling (default `normalized`: all 7 dims in [-1, 1], the paper's).
     #[serde(default)]
     pub normalization: NormalizationParams,
@@ -44,6 +49,9 @@ fn default_side() -> u32 {
 }
 fn default_horizon() -> usize {
     8
+}
+fn default_true() -> bool {
+    true
 }
 
 pub struct RealDataset;
@@ -91,6 +99,7 @@ impl TypedOp for RealDataset {
             horizon: params.horizon,
             chunk: params.chunk,
             normalization: params.normalization,
+            skip_idle: params.skip_idle,
         };
         let dataset = build_real_dataset(&episodes, &camera, &dataset_params, None)?;
         context.log(format!(
