@@ -145,6 +145,9 @@ pub struct EvalParams {
     pub image_height: u32,
     pub scene: SceneParams,
     pub controller: ControllerParams,
+    /// Actions of each chunk executed, open loop, before the policy is queried again (default
+    /// 1: the paper's receding horizon; OFT executes whole chunks of 8 on LIBERO).
+    pub actions_per_query: usize,
 }
 
 impl Default for EvalParams {
@@ -157,6 +160,7 @@ impl Default for EvalParams {
             image_height: 64,
             scene: SceneParams::default(),
             controller: ControllerParams::default(),
+            actions_per_query: 1,
         }
     }
 }
@@ -240,29 +244,36 @@ pub fn run_trial(
     let mut steps = 0;
     let grasp_height_m = initial.task.object().grasp_height_m;
     let mut closest_approach_m = f64::INFINITY;
+    // Actions still to execute from the last chunk, in order.
+    let mut pending = std::collections::VecDeque::new();
     while steps < max_steps && !world.state.success() {
-        state_primitives(arm.as_ref(), &world.state, &mut visuals, &mut primitives);
-        let image = renderer.render(&camera, &primitives, &style);
         let tcp = world.tcp();
         closest_approach_m =
             closest_approach_m.min(grasp_point_distance(&world.state, &tcp, grasp_height_m));
-        let observation = Observation {
-            image: &image,
-            instruction,
-            joint_positions_rad: &world.state.joint_positions_rad,
-            ee_pose: &tcp,
-            gripper_width_m: world.state.gripper_width_m,
-            step: steps,
-            privileged_state: &world.state,
-        };
-        let chunk = policy.act(&observation)?;
-        let Some(first) = chunk.first() else {
-            return Err(WorldError::Shape {
-                what: format!("policy `{}` at step {steps}", policy.name()),
-                message: "returned an empty action chunk; return at least one action".to_string(),
-            });
-        };
-        world.step(first)?;
+        if pending.is_empty() {
+            state_primitives(arm.as_ref(), &world.state, &mut visuals, &mut primitives);
+            let image = renderer.render(&camera, &primitives, &style);
+            let observation = Observation {
+                image: &image,
+                instruction,
+                joint_positions_rad: &world.state.joint_positions_rad,
+                ee_pose: &tcp,
+                gripper_width_m: world.state.gripper_width_m,
+                step: steps,
+                privileged_state: &world.state,
+            };
+            let chunk = policy.act(&observation)?;
+            if chunk.is_empty() {
+                return Err(WorldError::Shape {
+                    what: format!("policy `{}` at step {steps}", policy.name()),
+                    message: "returned an empty action chunk; return at least one action"
+                        .to_string(),
+                });
+            }
+            pending.extend(chunk.into_iter().take(params.actions_per_query.max(1)));
+        }
+        let action = pending.pop_front().expect("a chunk was just queued");
+        world.step(&action)?;
         steps += 1;
     }
     let outcome = classify(&world.state);
@@ -386,6 +397,66 @@ impl Policy for ZeroPolicy {
     }
 }
 
+/// ACT's temporal ensembling (Zhao et al. 2023) with uniform weights: each step executes the
+/// mean of what the chunks predicted in the last `steps` queries say about this step (the
+/// current chunk's first action, the previous chunk's second, …). The paper executes the first
+/// action of each chunk alone; this is an option of the evaluation, off by default.
+///
+/// Averaging reads the timing of a coming grasp or release from the whole chunk. A chunk
+/// regressed with L1 says "close" from its second or third action on when it is at the grasp
+/// point, and "open" for the first, because a step away from the grasp point and the grasp
+/// point itself look the same at 64×64; the first action alone then never closes.
+pub struct TemporalEnsemble {
+    inner: Box<dyn Policy>,
+    steps: usize,
+    /// The last chunks, newest first.
+    history: std::collections::VecDeque<Vec<[f64; 7]>>,
+}
+
+impl TemporalEnsemble {
+    /// Averages over the chunks of the last `steps` queries (at least 1; 1 = the first action).
+    pub fn new(inner: Box<dyn Policy>, steps: usize) -> Self {
+        Self {
+            inner,
+            steps: steps.max(1),
+            history: std::collections::VecDeque::new(),
+        }
+    }
+}
+
+impl Policy for TemporalEnsemble {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn reset(&mut self, task: Task, trial_seed: u64) -> Result<(), WorldError> {
+        self.history.clear();
+        self.inner.reset(task, trial_seed)
+    }
+
+    fn act(&mut self, observation: &Observation<'_>) -> Result<Vec<[f64; 7]>, WorldError> {
+        let chunk = self.inner.act(observation)?;
+        if chunk.is_empty() {
+            // Let the caller report the empty chunk.
+            return Ok(chunk);
+        }
+        self.history.push_front(chunk);
+        self.history.truncate(self.steps);
+        let mut sum = [0.0; 7];
+        let mut count = 0.0;
+        // The chunk from `age` queries ago predicted this step as its action `age`.
+        for (age, past) in self.history.iter().enumerate() {
+            if let Some(action) = past.get(age) {
+                for (total, value) in sum.iter_mut().zip(action) {
+                    *total += value;
+                }
+                count += 1.0;
+            }
+        }
+        Ok(vec![sum.map(|total| total / count)])
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -394,6 +465,129 @@ mod tests {
 
     fn arm() -> Arc<dyn ArmKinematics> {
         Arc::new(UrdfArm::fr3().unwrap())
+    }
+
+    /// Every chunk: x = 0.01·(query index + position in the chunk), the gripper open for the
+    /// first action only.
+    struct CountingChunks {
+        queries: usize,
+    }
+
+    impl Policy for CountingChunks {
+        fn name(&self) -> &str {
+            "counting"
+        }
+        fn reset(&mut self, _task: Task, _seed: u64) -> Result<(), WorldError> {
+            self.queries = 0;
+            Ok(())
+        }
+        fn act(&mut self, _observation: &Observation<'_>) -> Result<Vec<[f64; 7]>, WorldError> {
+            let q = self.queries as f64;
+            self.queries += 1;
+            Ok((0..5)
+                .map(|i| {
+                    let mut a = [0.0; 7];
+                    a[0] = 0.01 * (q + i as f64);
+                    a[6] = if i == 0 { 1.0 } else { 0.0 };
+                    a
+                })
+                .collect())
+        }
+    }
+
+    #[test]
+    fn a_query_executes_as_many_actions_as_asked_then_asks_again() {
+        let arm = arm();
+        let camera = default_camera().unwrap();
+        let initial = SceneParams::default()
+            .sample(
+                Task::CubePad,
+                arm.rest_posture_rad(),
+                arm.joint_limits_rad(),
+                3,
+            )
+            .unwrap();
+        // 1 s at 10 Hz = 10 steps; the chunks hold 5 actions.
+        for (actions_per_query, queries) in [(1, 10), (4, 3), (8, 2)] {
+            let params = EvalParams {
+                timeout_s: 1.0,
+                image_width: 8,
+                image_height: 8,
+                actions_per_query,
+                ..EvalParams::default()
+            };
+            let mut policy = CountingChunks { queries: 0 };
+            let (log, _) = run_trial(
+                &mut policy,
+                &arm,
+                &camera,
+                &initial,
+                0,
+                3,
+                &params,
+                &mut Renderer::new(),
+            )
+            .unwrap();
+            assert_eq!(log.steps, Some(10));
+            assert_eq!(policy.queries, queries, "{actions_per_query} per query");
+        }
+    }
+
+    #[test]
+    fn temporal_ensembling_averages_what_each_chunk_said_about_this_step() {
+        let arm = arm();
+        let state = Tabletop::new(
+            arm.clone(),
+            ControllerParams::default(),
+            &SceneParams::default()
+                .sample(
+                    Task::CubePad,
+                    arm.rest_posture_rad(),
+                    arm.joint_limits_rad(),
+                    3,
+                )
+                .unwrap(),
+        )
+        .unwrap()
+        .state;
+        let image = RgbImage::filled(4, 4, [0, 0, 0]);
+        let observation = Observation {
+            image: &image,
+            instruction: "put the cube on the pad",
+            joint_positions_rad: &state.joint_positions_rad,
+            ee_pose: &state.frames.tcp,
+            gripper_width_m: state.gripper_width_m,
+            step: 0,
+            privileged_state: &state,
+        };
+        let mut ensemble = TemporalEnsemble::new(Box::new(CountingChunks { queries: 0 }), 3);
+        let mut executed = Vec::new();
+        for _ in 0..4 {
+            let actions = ensemble.act(&observation).unwrap();
+            assert_eq!(actions.len(), 1);
+            executed.push((actions[0][0], actions[0][6]));
+        }
+        // Query q's chunk says x = 0.01·q' for step q' (consistent chunks): the mean agrees.
+        // The gripper: open only in the newest chunk's first action.
+        let want = [
+            (0.0, 1.0),
+            (0.01, 0.5),
+            (0.02, 1.0 / 3.0),
+            (0.03, 1.0 / 3.0),
+        ];
+        for ((x, g), (want_x, want_g)) in executed.iter().zip(want) {
+            assert!(
+                (x - want_x).abs() < 1e-12 && (g - want_g).abs() < 1e-12,
+                "{executed:?}"
+            );
+        }
+        // A reset forgets the past chunks; one step of history is the first action alone.
+        ensemble.reset(Task::CubePad, 0).unwrap();
+        assert_eq!(ensemble.act(&observation).unwrap()[0][6], 1.0);
+        let mut first_only = TemporalEnsemble::new(Box::new(CountingChunks { queries: 0 }), 1);
+        for _ in 0..3 {
+            assert_eq!(first_only.act(&observation).unwrap()[0][6], 1.0);
+        }
     }
 
     #[test]

@@ -27,6 +27,34 @@ pub struct SceneParams {
     pub min_gap_m: f64,
     /// Standard deviation of the start posture around the rest posture, radians, default 0.05.
     pub start_joint_noise_rad: f64,
+    /// Where the target goes, when not anywhere in the workspace above (default: anywhere in
+    /// it, as the object). Separate regions give narrow layouts, e.g. the object always on the
+    /// right and the target on the left.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub target_region: Option<Region>,
+    /// Largest |yaw| of the object and the target, radians (default π/4: every yaw of the
+    /// square cube and pad).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub yaw_max_rad: Option<f64>,
+}
+
+/// A rectangle of the table in the base frame, metres.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Region {
+    pub x_min_m: f64,
+    pub x_max_m: f64,
+    pub y_min_m: f64,
+    pub y_max_m: f64,
+}
+
+impl Region {
+    fn validate(&self, name: &str) -> Result<(), WorldError> {
+        check_range(&format!("{name}.x_min_m"), self.x_min_m, 0.2, 0.85)?;
+        check_range(&format!("{name}.x_max_m"), self.x_max_m, self.x_min_m, 0.85)?;
+        check_range(&format!("{name}.y_min_m"), self.y_min_m, -0.6, 0.6)?;
+        check_range(&format!("{name}.y_max_m"), self.y_max_m, self.y_min_m, 0.6)
+    }
 }
 
 impl Default for SceneParams {
@@ -38,6 +66,8 @@ impl Default for SceneParams {
             y_max_m: 0.25,
             min_gap_m: 0.04,
             start_joint_noise_rad: 0.05,
+            target_region: None,
+            yaw_max_rad: None,
         }
     }
 }
@@ -69,6 +99,12 @@ impl SceneParams {
         check_range("scene.y_min_m", self.y_min_m, -0.6, 0.6)?;
         check_range("scene.y_max_m", self.y_max_m, self.y_min_m, 0.6)?;
         check_range("scene.min_gap_m", self.min_gap_m, 0.0, 0.5)?;
+        if let Some(region) = &self.target_region {
+            region.validate("scene.target_region")?;
+        }
+        if let Some(yaw) = self.yaw_max_rad {
+            check_range("scene.yaw_max_rad", yaw, 0.0, std::f64::consts::PI)?;
+        }
         check_range(
             "scene.start_joint_noise_rad",
             self.start_joint_noise_rad,
@@ -77,9 +113,10 @@ impl SceneParams {
         )
     }
 
-    /// Draws one initial state from `seed`: positions uniform in the workspace, yaw uniform over
-    /// the object's symmetry, start posture = rest + N(0, σ²) per joint (clamped to the
-    /// limits). Rejection sampling keeps the footprints `min_gap_m` apart.
+    /// Draws one initial state from `seed`: positions uniform in the workspace (the target's in
+    /// its own region when one is given), yaws uniform in ±`yaw_max_rad`, start posture = rest
+    /// + N(0, σ²) per joint (clamped to the limits). Rejection sampling keeps the footprints
+    /// `min_gap_m` apart.
     pub fn sample(
         &self,
         task: Task,
@@ -101,10 +138,21 @@ impl SceneParams {
         for _ in 0..TRIES {
             let ox = rng.random_range(self.x_min_m..=self.x_max_m);
             let oy = rng.random_range(self.y_min_m..=self.y_max_m);
-            let tx = rng.random_range(self.x_min_m..=self.x_max_m);
-            let ty = rng.random_range(self.y_min_m..=self.y_max_m);
-            let object_yaw = rng.random_range(-0.5..=0.5) * std::f64::consts::FRAC_PI_2;
-            let target_yaw = rng.random_range(-0.5..=0.5) * std::f64::consts::FRAC_PI_2;
+            let (tx, ty) = match &self.target_region {
+                Some(r) => (
+                    rng.random_range(r.x_min_m..=r.x_max_m),
+                    rng.random_range(r.y_min_m..=r.y_max_m),
+                ),
+                None => (
+                    rng.random_range(self.x_min_m..=self.x_max_m),
+                    rng.random_range(self.y_min_m..=self.y_max_m),
+                ),
+            };
+            // ±yaw_max as a fraction of the full span, so that the default (2·π/4 = π/2, an
+            // exact scaling) draws bit for bit what it always drew.
+            let yaw_span = 2.0 * self.yaw_max_rad.unwrap_or(std::f64::consts::FRAC_PI_4);
+            let object_yaw = rng.random_range(-0.5..=0.5) * yaw_span;
+            let target_yaw = rng.random_range(-0.5..=0.5) * yaw_span;
             if (ox - tx).hypot(oy - ty) < required {
                 continue;
             }
@@ -174,6 +222,55 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn narrow_layouts_keep_the_object_and_the_target_in_their_regions() {
+        let arm = Fr3Arm::default();
+        let params = SceneParams {
+            x_min_m: 0.5,
+            x_max_m: 0.56,
+            y_min_m: -0.15,
+            y_max_m: -0.09,
+            target_region: Some(Region {
+                x_min_m: 0.5,
+                x_max_m: 0.56,
+                y_min_m: 0.09,
+                y_max_m: 0.15,
+            }),
+            yaw_max_rad: Some(0.2),
+            ..SceneParams::default()
+        };
+        let yaw = |pose: &Isometry3<f64>| {
+            let x = pose.rotation * Vector3::x();
+            x.y.atan2(x.x)
+        };
+        for task in Task::ALL {
+            for seed in 0..50 {
+                let s = params
+                    .sample(task, arm.rest_posture_rad(), arm.joint_limits_rad(), seed)
+                    .unwrap();
+                let (o, t) = (
+                    s.object_pose.translation.vector,
+                    s.target_pose.translation.vector,
+                );
+                assert!((0.5..=0.56).contains(&o.x) && (-0.15..=-0.09).contains(&o.y));
+                assert!((0.5..=0.56).contains(&t.x) && (0.09..=0.15).contains(&t.y));
+                assert!(yaw(&s.object_pose).abs() <= 0.2 + 1e-12);
+                assert!(yaw(&s.target_pose).abs() <= 0.2 + 1e-12);
+            }
+        }
+        let inverted = SceneParams {
+            target_region: Some(Region {
+                x_min_m: 0.6,
+                x_max_m: 0.5,
+                y_min_m: 0.0,
+                y_max_m: 0.1,
+            }),
+            ..SceneParams::default()
+        };
+        let error = inverted.validate().unwrap_err().to_string();
+        assert!(error.contains("scene.target_region.x_max_m"), "{error}");
     }
 
     #[test]

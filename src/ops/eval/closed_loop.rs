@@ -11,7 +11,7 @@ use crate::ops::model_tree::{read_model, stats_or};
 use crate::policy::TrainedPolicy;
 use crate::world::arm::ArmKinematics;
 use crate::world::evaluate::{
-    EvalParams, EvalResult, Policy, ScriptedPolicy, ZeroPolicy, evaluate,
+    EvalParams, EvalResult, Policy, ScriptedPolicy, TemporalEnsemble, ZeroPolicy, evaluate,
 };
 use crate::world::operator::OperatorParams;
 use crate::world::recorded_trials::RecordedTrials;
@@ -75,6 +75,19 @@ pub struct ClosedLoopParams {
     /// The scripted operator's habits (`policy_kind = "scripted"`).
     #[serde(default)]
     pub operator: OperatorParams,
+    /// Actions of each chunk executed open loop before the next query. Default 1, the paper's
+    /// receding horizon; OFT executes whole chunks (8 actions) on LIBERO.
+    #[serde(default = "default_actions_per_query")]
+    pub actions_per_query: usize,
+    /// Execute the mean of what the last N chunks predicted for each step (ACT's temporal
+    /// ensembling, uniform weights) instead of the newest chunk's first action. Default 0 =
+    /// off, the paper's protocol; 1 is the same as off. It executes one action per query.
+    #[serde(default)]
+    pub temporal_ensemble: usize,
+}
+
+fn default_actions_per_query() -> usize {
+    1
 }
 
 fn default_kind() -> PolicyKind {
@@ -155,6 +168,19 @@ impl TypedOp for ClosedLoop {
     ) -> Result<serde_json::Value, ParamsError> {
         if params.policy_kind != PolicyKind::Recorded && params.n_trials == 0 {
             return Err(ParamsError::at("n_trials", "must be at least 1"));
+        }
+        if params.actions_per_query == 0 {
+            return Err(ParamsError::at(
+                "actions_per_query",
+                "must be at least 1 (1 = the paper's receding horizon)",
+            ));
+        }
+        if params.actions_per_query > 1 && params.temporal_ensemble > 1 {
+            return Err(ParamsError::at(
+                "temporal_ensemble",
+                "temporal ensembling executes one action per query",
+            )
+            .with_hint("set `actions_per_query = 1`, or `temporal_ensemble = 0`"));
         }
         if !(params.timeout_s > 0.0 && params.timeout_s <= 3600.0) {
             return Err(ParamsError::at("timeout_s", "must be in (0, 3600]"));
@@ -244,6 +270,7 @@ fn simulated(params: &ClosedLoopParams, ctx: &RunContext<'_>) -> Result<EvalResu
         image_width: params.image_width,
         image_height: params.image_height,
         scene: params.scene.clone(),
+        actions_per_query: params.actions_per_query,
         ..EvalParams::default()
     };
     eval.controller.control_hz = params.control_hz;
@@ -258,6 +285,9 @@ fn simulated(params: &ClosedLoopParams, ctx: &RunContext<'_>) -> Result<EvalResu
         PolicyKind::Zero => Box::new(ZeroPolicy),
         PolicyKind::Recorded => return recorded(params, ctx),
     };
+    if params.temporal_ensemble > 1 {
+        policy = Box::new(TemporalEnsemble::new(policy, params.temporal_ensemble));
+    }
     let mut result = evaluate(policy.as_mut(), &arm, &camera, params.task, &eval)
         .map_err(|e| OpError::new(e.to_string()))?;
     if let Some(method) = &params.method {
