@@ -114,9 +114,9 @@ impl SceneParams {
     }
 
     /// Draws one initial state from `seed`: positions uniform in the workspace (the target's in
-    /// its own region when one is given), yaws uniform in ±`yaw_max_rad`, start posture = rest
-    /// + N(0, σ²) per joint (clamped to the limits). Rejection sampling keeps the footprints
-    /// `min_gap_m` apart.
+    /// its own region when one is given), yaws uniform in ±`yaw_max_rad`, and a start posture
+    /// of rest + N(0, σ²) per joint (clamped to the limits). Rejection sampling keeps the
+    /// footprints `min_gap_m` apart.
     pub fn sample(
         &self,
         task: Task,

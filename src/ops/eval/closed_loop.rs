@@ -1,5 +1,6 @@
 //! `eval.closed_loop`: N trials of one policy on one task with the paper's protocol (receding
-//! horizon at 10 Hz, 30 s timeout, seeded initial states shared by every method), or recorded
+//! horizon at 10 Hz, 30 s timeout, seeded initial states shared by every method; chunk
+//! execution and temporal ensembling are options, off by default), or recorded
 //! real-robot trials read into the same result. Outputs `success` (the table cell,
 //! `{"succ", "n", "rate", "approach_cm"?}`: the rate in percent, the mean closest approach to
 //! the grasp point for simulated trials) and `trials` (the per-trial log: outcome, which names
