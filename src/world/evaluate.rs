@@ -402,10 +402,10 @@ impl Policy for ZeroPolicy {
 /// current chunk's first action, the previous chunk's second, …). The paper executes the first
 /// action of each chunk alone; this is an option of the evaluation, off by default.
 ///
-/// Averaging reads the timing of a coming grasp or release from the whole chunk. A chunk
-/// regressed with L1 says "close" from its second or third action on when it is at the grasp
-/// point, and "open" for the first, because a step away from the grasp point and the grasp
-/// point itself look the same at 64×64; the first action alone then never closes.
+/// Averaging reads the timing of a coming grasp or release from the whole chunk. Measured at
+/// `mini`: at the grasp point a chunk regressed with L1 says "open" for its first action and
+/// "close" from its second or third on (likely because a step before the grasp point looks
+/// much like the grasp point at 64×64), so the first action alone never closes.
 pub struct TemporalEnsemble {
     inner: Box<dyn Policy>,
     steps: usize,
