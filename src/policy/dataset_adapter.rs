@@ -17,7 +17,7 @@ use super::idm::{IdmEpisode, IdmModel};
 use super::sample::{PolicyDataset, TrainingSample};
 use crate::episode::action_normalization::ACTION_DIM;
 use crate::episode::frame_resize::resize_area;
-use crate::episode::{ActionStats, TrainingDataset};
+use crate::episode::{ActionStats, TailRule, TrainingDataset};
 use crate::image::RgbImage;
 
 /// What h_2D regresses.
@@ -187,13 +187,17 @@ pub fn idm_episodes(dataset: &TrainingDataset, width: u32, height: u32) -> Resul
 }
 
 /// The synthetic dataset with IDM pseudo-actions: per run of consecutive frames the IDM labels
-/// each consecutive pair, and a row keeps its place when a whole chunk of `chunk_length`
-/// pseudo-actions starts at it (OFT's drop rule). Actions are in the normalized space of the
-/// IDM's training data (`stats`, recorded in the result) and clipped to [-1, 1].
+/// each consecutive pair, and every frame with a label after it becomes a row with the chunk
+/// of `chunk_length` labels from there. `tail` says what happens near the end of a run, as for
+/// the real data: `pad_neutral` fills the chunk with the neutral action (no motion, the last
+/// gripper command held; it needs `stats`), `drop` keeps only rows with a whole chunk (OFT's
+/// rule). Actions are in the normalized space of the IDM's training data (`stats`, recorded in
+/// the result) and clipped to [-1, 1].
 pub fn pseudo_label(
     synthetic: &TrainingDataset,
     idm: &IdmModel,
     chunk_length: usize,
+    tail: TailRule,
     stats: Option<&ActionStats>,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<TrainingDataset> {
@@ -212,13 +216,45 @@ pub fn pseudo_label(
             .iter()
             .map(|&i| row_image(synthetic, i, width, height))
             .collect();
-        let actions = idm.pseudo_label(&frames)?;
-        for start in 0..actions.len().saturating_sub(chunk_length - 1) {
-            let chunk: Vec<f32> = actions[start..start + chunk_length]
-                .iter()
-                .flat_map(|a| a.iter().map(|v| v.clamp(-1.0, 1.0)))
+        let mut actions = idm.pseudo_label(&frames)?;
+        for action in &mut actions {
+            for value in action.iter_mut() {
+                *value = value.clamp(-1.0, 1.0);
+            }
+        }
+        let starts = match tail {
+            TailRule::Drop => actions.len().saturating_sub(chunk_length - 1),
+            TailRule::PadNeutral => actions.len(),
+        };
+        let neutral = match (tail, actions.last(), stats) {
+            (TailRule::PadNeutral, Some(last), Some(stats)) => {
+                let raw = stats.unnormalize(&std::array::from_fn(|d| f64::from(last[d])));
+                let mut still = [0.0; ACTION_DIM];
+                still[ACTION_DIM - 1] = raw[ACTION_DIM - 1];
+                Some(stats.normalize(&still).map(|v| v as f32))
+            }
+            (TailRule::PadNeutral, Some(_), None) => {
+                return Err(PolicyError::Dataset {
+                    name: "idm",
+                    message: "has no action statistics, so the neutral action that pads a \
+                              chunk past the end of a video is unknown; use `tail = \"drop\"`"
+                        .into(),
+                });
+            }
+            _ => None,
+        };
+        for (start, &row) in rows.iter().enumerate().take(starts) {
+            // Drop: every k is a label. Pad: past the last label, the neutral action.
+            let chunk: Vec<f32> = (start..start + chunk_length)
+                .flat_map(|k| {
+                    actions
+                        .get(k)
+                        .copied()
+                        .or(neutral)
+                        .unwrap_or([0.0; ACTION_DIM])
+                })
                 .collect();
-            keep.push((rows[start], chunk));
+            keep.push((row, chunk));
         }
         progress(done + 1, runs.len());
     }
@@ -226,8 +262,8 @@ pub fn pseudo_label(
         return Err(PolicyError::Dataset {
             name: "syn",
             message: format!(
-                "no run of more than {chunk_length} consecutive frames to label; lower \
-                 `chunk_length` or give longer videos"
+                "no run of consecutive frames long enough to label (2 frames; more than \
+                 {chunk_length} with `tail = drop`); give longer videos or lower `chunk_length`"
             ),
         });
     }
@@ -351,6 +387,62 @@ mod tests {
         assert_eq!(first, vec![0.0, 1.0]);
         assert_eq!(episodes[1].actions.len(), 1);
         assert_eq!(episodes[1].frames[1].data[0], 4);
+    }
+
+    #[test]
+    fn pseudo_labels_pad_the_end_of_a_video_or_drop_it() {
+        let d = dataset();
+        let stats = d.info.action_stats.clone().unwrap();
+        let config = crate::policy::ModelConfig {
+            image_width_px: 4,
+            image_height_px: 4,
+            patch_size_px: 4,
+            vision_width: 16,
+            lm_width: 16,
+            vision_heads: 2,
+            lm_heads: 2,
+            ..crate::policy::ModelConfig::default()
+        };
+        let tokenizer =
+            crate::policy::Tokenizer::from_instructions(["put the cube on the pad"], 64).unwrap();
+        let encoder = crate::policy::PolicyModel::new(config, tokenizer, 0).unwrap();
+        let idm_config = crate::policy::IdmConfig {
+            epochs: 1,
+            validation_fraction: 0.5,
+            ..crate::policy::IdmConfig::default()
+        };
+        let (idm, _) = crate::policy::train_idm(
+            &encoder,
+            &idm_episodes(&d, 4, 4).unwrap(),
+            &idm_config,
+            &mut |_| {},
+        )
+        .unwrap();
+        // Runs [0, 1, 2] and [3, 4] give 2 and 1 labels (row 5 stands alone); L = 2.
+        let dropped =
+            pseudo_label(&d, &idm, 2, TailRule::Drop, Some(&stats), &mut |_, _| {}).unwrap();
+        assert_eq!(dropped.len(), 1);
+        let padded = pseudo_label(
+            &d,
+            &idm,
+            2,
+            TailRule::PadNeutral,
+            Some(&stats),
+            &mut |_, _| {},
+        )
+        .unwrap();
+        assert_eq!(padded.len(), 3);
+        assert_eq!(padded.action_chunk(0), dropped.action_chunk(0));
+        // Row 1's chunk: its own label, then no motion with that label's gripper held.
+        let chunk = padded.action_chunk(1);
+        let own: [f64; 7] = std::array::from_fn(|k| f64::from(chunk[k]));
+        let mut still = [0.0; 7];
+        still[6] = stats.unnormalize(&own)[6];
+        let want = stats.normalize(&still);
+        for k in 0..7 {
+            assert_eq!(chunk[7 + k], want[k] as f32);
+        }
+        assert!(pseudo_label(&d, &idm, 2, TailRule::PadNeutral, None, &mut |_, _| {}).is_err());
     }
 
     #[test]

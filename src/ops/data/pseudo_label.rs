@@ -1,11 +1,13 @@
 //! `data.pseudo_label`: the DreamGen-style pseudo-actions: the IDM labels every consecutive
-//! pair of generated frames of `syn`, and each frame that starts a whole chunk of
-//! `chunk_length` labels becomes a row with that normalized chunk (in the units of the IDM's
-//! real training data, whose statistics the output records). Output: a synthetic dataset with
+//! pair of generated frames of `syn`, and each frame with a label after it becomes a row with
+//! the normalized chunk of `chunk_length` labels from there, padded past the end of the video
+//! as the real datasets are (`tail`; in the units of the IDM's real training data, whose
+//! statistics the output records). Output: a synthetic dataset with
 //! actions (docs/formats.md §3), for train.bc's `syn` input.
 
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
+use crate::episode::TailRule;
 use crate::ops::model_tree::{read_dataset, read_idm};
 use crate::policy::pseudo_label;
 use schemars::JsonSchema;
@@ -17,6 +19,14 @@ pub struct PseudoLabelParams {
     /// Actions per chunk L. Default 24 (the paper's, the policy's `action_chunk_len`).
     #[serde(default = "default_chunk")]
     pub chunk_length: usize,
+    /// Chunks past the end of a video: `pad_neutral` (default, as `data.real_dataset`) or
+    /// `drop` (OFT's rule: only frames that start a whole chunk).
+    #[serde(default = "default_tail")]
+    pub tail: TailRule,
+}
+
+fn default_tail() -> TailRule {
+    TailRule::PadNeutral
 }
 
 fn default_chunk() -> usize {
@@ -65,6 +75,7 @@ impl TypedOp for PseudoLabel {
             &syn,
             &idm,
             params.chunk_length,
+            params.tail,
             stats.as_ref(),
             &mut |done, total| ctx.progress(done as u64, total as u64, "videos labelled"),
         )?;
