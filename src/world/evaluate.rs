@@ -405,7 +405,7 @@ impl Policy for ZeroPolicy {
 /// Averaging reads the timing of a coming grasp or release from the whole chunk. Measured at
 /// `mini`: at the grasp point a chunk regressed with L1 says "open" for its first action and
 /// "close" from its second or third on (likely because a step before the grasp point looks
-/// much like the grasp point at 64×64), so the first action alone never closes.
+/// much like the grasp point at 64×64), so the first action alone seldom closes.
 pub struct TemporalEnsemble {
     inner: Box<dyn Policy>,
     steps: usize,
