@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 use super::error::{PolicyError, Result};
 use super::idm::{IdmEpisode, IdmModel};
 use super::sample::{PolicyDataset, TrainingSample};
+use crate::episode::action_chunks::neutral_action;
 use crate::episode::action_normalization::ACTION_DIM;
 use crate::episode::frame_resize::resize_area;
 use crate::episode::{ActionStats, TailRule, TrainingDataset};
@@ -229,9 +230,7 @@ pub fn pseudo_label(
         let neutral = match (tail, actions.last(), stats) {
             (TailRule::PadNeutral, Some(last), Some(stats)) => {
                 let raw = stats.unnormalize(&std::array::from_fn(|d| f64::from(last[d])));
-                let mut still = [0.0; ACTION_DIM];
-                still[ACTION_DIM - 1] = raw[ACTION_DIM - 1];
-                Some(stats.normalize(&still).map(|v| v as f32))
+                Some(stats.normalize(&neutral_action(&raw)).map(|v| v as f32))
             }
             (TailRule::PadNeutral, Some(_), None) => {
                 return Err(PolicyError::Dataset {
@@ -244,14 +243,13 @@ pub fn pseudo_label(
             _ => None,
         };
         for (start, &row) in rows.iter().enumerate().take(starts) {
-            // Drop: every k is a label. Pad: past the last label, the neutral action.
             let chunk: Vec<f32> = (start..start + chunk_length)
                 .flat_map(|k| {
                     actions
                         .get(k)
                         .copied()
                         .or(neutral)
-                        .unwrap_or([0.0; ACTION_DIM])
+                        .expect("drop keeps whole chunks; pad has its neutral action")
                 })
                 .collect();
             keep.push((row, chunk));

@@ -10,7 +10,7 @@ use super::error::WorldError;
 use super::evaluate::{split_mix64, trial_seed};
 use super::operator::{OperatorParams, Phase, ScriptedOperator};
 use super::render::{RenderStyle, Renderer, camera_at_resolution};
-use super::scene::SceneParams;
+use super::scene::{InitialState, SceneParams};
 use super::scene_primitives::state_primitives;
 use super::tabletop::{ControllerParams, Tabletop};
 use super::task::Task;
@@ -53,6 +53,21 @@ impl Default for TeleopParams {
     }
 }
 
+/// The seed and the initial state of episode `index` of `task`.
+pub fn episode_start(
+    arm: &dyn ArmKinematics,
+    task: Task,
+    index: usize,
+    params: &TeleopParams,
+) -> Result<(u64, InitialState), WorldError> {
+    let seed = trial_seed(params.seed ^ TELEOP_SEED_SALT, task, index);
+    let initial =
+        params
+            .scene
+            .sample(task, arm.rest_posture_rad(), arm.joint_limits_rad(), seed)?;
+    Ok((seed, initial))
+}
+
 /// Records episode `index` of `task`. `urdf` is stored in the episode as the robot description.
 pub fn record_episode(
     arm: &Arc<dyn ArmKinematics>,
@@ -63,11 +78,7 @@ pub fn record_episode(
     params: &TeleopParams,
     renderer: &mut Renderer,
 ) -> Result<Episode, WorldError> {
-    let seed = trial_seed(params.seed ^ TELEOP_SEED_SALT, task, index);
-    let initial =
-        params
-            .scene
-            .sample(task, arm.rest_posture_rad(), arm.joint_limits_rad(), seed)?;
+    let (seed, initial) = episode_start(arm.as_ref(), task, index, params)?;
     let mut world = Tabletop::new(arm.clone(), params.controller.clone(), &initial)?;
     let mut operator = ScriptedOperator::new(params.operator.clone(), split_mix64(seed))?;
     let camera_small = camera_at_resolution(camera, params.image_width, params.image_height);
@@ -201,8 +212,8 @@ mod tests {
             observation: &crate::world::evaluate::Observation<'_>,
         ) -> Result<Vec<[f64; 7]>, WorldError> {
             // Past the rows: stand still, the gripper held.
-            let mut still = [0.0; 7];
-            still[6] = self.actions.last().expect("rows")[6];
+            let still =
+                crate::episode::action_chunks::neutral_action(self.actions.last().expect("rows"));
             Ok(vec![
                 self.actions.get(observation.step).copied().unwrap_or(still),
             ])
@@ -214,6 +225,7 @@ mod tests {
         arm: &Arc<dyn ArmKinematics>,
         episodes: &[Episode],
         camera: &Camera,
+        teleop: &TeleopParams,
         chunk: crate::episode::ChunkParams,
     ) -> usize {
         use crate::episode::{RealDatasetParams, build_real_dataset};
@@ -227,27 +239,18 @@ mod tests {
         };
         let dataset = build_real_dataset(episodes, camera, &dataset_params, None).unwrap();
         let stats = dataset.info.action_stats.clone().unwrap();
-        let row_floats = dataset.info.chunk_length * 7;
         let eval = EvalParams::default();
         let mut renderer = Renderer::new();
         let mut successes = 0;
-        for (e, _) in episodes.iter().enumerate() {
+        for e in 0..episodes.len() {
             let actions = (0..dataset.len())
                 .filter(|&row| dataset.episode_index[row] as usize == e)
                 .map(|row| {
-                    let first = &dataset.actions[row * row_floats..row * row_floats + 7];
+                    let first = dataset.action_chunk(row);
                     stats.unnormalize(&std::array::from_fn(|d| f64::from(first[d])))
                 })
                 .collect();
-            let seed = trial_seed(TELEOP_SEED_SALT, Task::CubePad, e);
-            let initial = SceneParams::default()
-                .sample(
-                    Task::CubePad,
-                    arm.rest_posture_rad(),
-                    arm.joint_limits_rad(),
-                    seed,
-                )
-                .unwrap();
+            let (seed, initial) = episode_start(arm.as_ref(), Task::CubePad, e, teleop).unwrap();
             let mut replay = ReplayRows { actions };
             let (log, _) = run_trial(
                 &mut replay,
@@ -286,8 +289,8 @@ mod tests {
             tail: TailRule::Drop,
             ..padded
         };
-        let padded_successes = replayed_successes(&arm, &episodes, &camera, padded);
-        let dropped_successes = replayed_successes(&arm, &episodes, &camera, dropped);
+        let padded_successes = replayed_successes(&arm, &episodes, &camera, &params, padded);
+        let dropped_successes = replayed_successes(&arm, &episodes, &camera, &params, dropped);
         assert!(padded_successes >= 5, "{padded_successes}/6");
         assert_eq!(dropped_successes, 0);
     }
