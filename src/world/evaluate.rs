@@ -404,8 +404,9 @@ impl Policy for ZeroPolicy {
 ///
 /// Averaging reads the timing of a coming grasp or release from the whole chunk. Measured at
 /// `mini`: at the grasp point a chunk regressed with L1 says "open" for its first action and
-/// "close" from its second or third on (likely because a step before the grasp point looks
-/// much like the grasp point at 64×64), so the first action alone seldom closes.
+/// "close" from its second or third on, so the first action alone seldom closes. In the
+/// datasets one row per episode turns the command to "close", and about two rows of the last
+/// millimetres before it say "open" (README, "Results at the default scale").
 pub struct TemporalEnsemble {
     inner: Box<dyn Policy>,
     steps: usize,
