@@ -1,9 +1,10 @@
 //! The robot state a policy reads beside the camera frame (OpenVLA-OFT's proprioceptive
 //! input): the TCP position in the robot base frame, metres, and the gripper opening as a
-//! fraction of the Franka Hand's 8 cm stroke (0 closed, 1 fully open). Every value is of order
-//! one in the workspace, so the policy's proprio projector reads them unscaled; the same
-//! function feeds the dataset builders (from recorded steps) and closed-loop inference (from
-//! the live robot state), so training and evaluation see identical definitions.
+//! fraction of the Franka Hand's 8 cm stroke (0 closed, 1 fully open). Datasets store these raw
+//! values; the policy normalizes them with bounds of its training data
+//! (`policy::ModelConfig::proprio_bounds`). The same function feeds the dataset builders (from
+//! recorded steps) and closed-loop inference (from the live robot state), so training and
+//! evaluation see identical definitions.
 
 use nalgebra::Isometry3;
 

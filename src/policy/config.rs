@@ -68,6 +68,14 @@ pub struct ModelConfig {
     /// projector): [`crate::episode::proprio::PROPRIO_DIM`] = 4 (TCP xyz, gripper opening), or
     /// 0 for a vision-and-language-only policy. Default 4.
     pub proprio_dim: usize,
+    /// The 1st and 99th percentiles of each robot-state value in the data the model's proprio
+    /// input was trained on; the model maps each value to 2·(v − q01)/(q99 − q01) − 1, as OFT
+    /// normalizes proprio (`BOUNDS_Q99`, but not clipped: a state beyond the training range stays
+    /// distinguishable). Unset (the default) reads the state as given. Set by the first
+    /// training that trains the proprio input (`train.bc`, `train.stage2`), from its real
+    /// dataset, and saved with the checkpoint.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub proprio_bounds: Option<ProprioBounds>,
     /// LoRA rank r. Default 16 (paper: 32).
     pub lora_rank: usize,
     /// LoRA alpha; the adapter output is scaled by alpha / r. Default 32 (paper: 64).
@@ -98,6 +106,7 @@ impl Default for ModelConfig {
             aux_output_dim: 16,
             aux_dropout: 0.1,
             proprio_dim: crate::episode::proprio::PROPRIO_DIM,
+            proprio_bounds: None,
             lora_rank: 16,
             lora_alpha: 32.0,
         }
@@ -217,6 +226,72 @@ impl ModelConfig {
                 "lora_alpha",
                 format!("{} must be positive", self.lora_alpha),
             );
+        }
+        if let Some(bounds) = &self.proprio_bounds {
+            bounds.check(self.proprio_dim)?;
+        }
+        Ok(())
+    }
+}
+
+/// Per-value bounds of the robot state (see [`ModelConfig::proprio_bounds`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ProprioBounds {
+    pub q01: Vec<f32>,
+    pub q99: Vec<f32>,
+}
+
+impl ProprioBounds {
+    /// Bounds of `states` (each `width` values), numpy's default quantiles; `None` without
+    /// states.
+    pub fn of_states<'a>(states: impl Iterator<Item = &'a [f32]>, width: usize) -> Option<Self> {
+        let mut columns = vec![Vec::new(); width];
+        for state in states {
+            for (column, &v) in columns.iter_mut().zip(state) {
+                column.push(f64::from(v));
+            }
+        }
+        if columns.first().is_none_or(|c| c.is_empty()) {
+            return None;
+        }
+        let quantile = |column: &mut Vec<f64>, q: f64| {
+            column.sort_by(f64::total_cmp);
+            crate::episode::action_normalization::quantile_linear(column, q) as f32
+        };
+        let q01 = columns.iter_mut().map(|c| quantile(c, 0.01)).collect();
+        let q99 = columns.iter_mut().map(|c| quantile(c, 0.99)).collect();
+        Some(Self { q01, q99 })
+    }
+
+    /// `state` mapped to the bounds' [-1, 1] (a value whose bounds coincide maps to its offset
+    /// from them, unscaled).
+    pub fn normalize(&self, state: &[f32]) -> Vec<f32> {
+        state
+            .iter()
+            .zip(self.q01.iter().zip(&self.q99))
+            .map(|(&v, (&lo, &hi))| {
+                let range = hi - lo;
+                if range > 1e-6 {
+                    2.0 * (v - lo) / range - 1.0
+                } else {
+                    v - lo
+                }
+            })
+            .collect()
+    }
+
+    fn check(&self, width: usize) -> Result<()> {
+        let finite = self.q01.iter().chain(&self.q99).all(|v| v.is_finite());
+        let ordered = self.q01.iter().zip(&self.q99).all(|(lo, hi)| lo <= hi);
+        if self.q01.len() != width || self.q99.len() != width || !finite || !ordered {
+            return Err(PolicyError::InvalidConfig {
+                field: "proprio_bounds",
+                message: format!(
+                    "q01 {:?} and q99 {:?} must be {width} finite values each, q01 ≤ q99",
+                    self.q01, self.q99
+                ),
+            });
         }
         Ok(())
     }

@@ -19,6 +19,7 @@ use rand_chacha::ChaCha8Rng;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+use super::config::ProprioBounds;
 use super::error::{PolicyError, Result};
 use super::losses::{l1, matrix, squared_l2};
 use super::mode::Mode;
@@ -160,6 +161,13 @@ fn action_training(
         data.validate("synthetic", init.config(), &[TargetKind::ActionChunk])?;
     }
     let mut model = init.deep_clone()?;
+    // The proprio input is new with φ_a: its normalization comes from the real data it first
+    // trains on, and stays with the model after that.
+    let width = model.config().proprio_dim;
+    if width > 0 && model.config().proprio_bounds.is_none() {
+        let states = real.samples.iter().filter_map(|s| s.proprio.as_deref());
+        model.set_proprio_bounds(ProprioBounds::of_states(states, width))?;
+    }
     model.store_mut().set_trainable(|n| {
         groups::is_vision_lora(n)
             || groups::is_projector(n)

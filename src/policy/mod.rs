@@ -45,7 +45,7 @@ mod tests;
 pub use action_error::{ActionBounds, ActionErrorReport, teacher_forced_error};
 pub use augment::AugmentConfig;
 pub use checkpoint::{FORMAT as CHECKPOINT_FORMAT, METADATA_KEY as CHECKPOINT_METADATA_KEY};
-pub use config::ModelConfig;
+pub use config::{ModelConfig, ProprioBounds};
 pub use dataset_adapter::{
     AuxTarget, SampleOptions, consecutive_runs, idm_episodes, policy_dataset, pseudo_label,
     renormalize_actions, row_ee_pixel, row_image,

@@ -263,6 +263,19 @@ impl PolicyModel {
         &self.config
     }
 
+    /// Sets how the robot state is normalized before the proprio input reads it
+    /// ([`ModelConfig::proprio_bounds`]); the weights are unchanged.
+    pub fn set_proprio_bounds(
+        &mut self,
+        bounds: Option<super::config::ProprioBounds>,
+    ) -> Result<()> {
+        let mut config = self.config.clone();
+        config.proprio_bounds = bounds;
+        config.validate()?;
+        self.config = config;
+        Ok(())
+    }
+
     pub fn tokenizer(&self) -> &Tokenizer {
         &self.tokenizer
     }
@@ -402,7 +415,12 @@ impl PolicyModel {
                         message: format!("is {state:?}; the model expects {width} finite values"),
                     });
                 }
-                values[i * width..(i + 1) * width].copy_from_slice(state);
+                match &self.config.proprio_bounds {
+                    Some(bounds) => {
+                        values[i * width..(i + 1) * width].copy_from_slice(&bounds.normalize(state))
+                    }
+                    None => values[i * width..(i + 1) * width].copy_from_slice(state),
+                }
                 present[i] = 1.0;
             }
         }

@@ -511,3 +511,77 @@ fn the_idm_split_keeps_every_run_of_an_episode_on_one_side() {
     let one: Vec<IdmEpisode> = runs.iter().filter(|r| r.episode == 0).cloned().collect();
     assert!(train_idm(&model, &one, &idm_config, &mut |_| {}).is_err());
 }
+
+#[test]
+fn the_first_action_training_normalizes_the_robot_state_and_the_checkpoint_keeps_it() {
+    let data = dataset(64, 13);
+    let states: Vec<&[f32]> = data
+        .samples
+        .iter()
+        .filter_map(|s| s.proprio.as_deref())
+        .collect();
+    assert!(states.len() > 10 && states.len() < data.len());
+    let config = BcConfig {
+        train: train(5, 13),
+        synthetic_fraction: 0.0,
+    };
+    assert!(fresh_model(7).config().proprio_bounds.is_none());
+    let (model, _) = bc(&fresh_model(7), &data, None, &config, &mut |_| {}).unwrap();
+    let bounds = model.config().proprio_bounds.clone().unwrap();
+    // numpy's np.quantile(x, [0.01, 0.99]) of each value over the samples that have a state.
+    for d in 0..4 {
+        let mut column: Vec<f64> = states.iter().map(|s| f64::from(s[d])).collect();
+        column.sort_by(f64::total_cmp);
+        let at = |q: f64| {
+            let h = (column.len() - 1) as f64 * q;
+            let (lo, frac) = (h.floor() as usize, h - h.floor());
+            let hi = (lo + 1).min(column.len() - 1);
+            (column[lo] + frac * (column[hi] - column[lo])) as f32
+        };
+        assert_eq!(
+            (bounds.q01[d], bounds.q99[d]),
+            (at(0.01), at(0.99)),
+            "value {d}"
+        );
+    }
+    // x spans the scene; the z and gripper values are constant and map to their offset, 0.
+    assert!(bounds.q99[0] - bounds.q01[0] > 0.1, "{bounds:?}");
+    let lo_hi = ProprioBounds {
+        q01: bounds.q01.clone(),
+        q99: bounds.q99.clone(),
+    };
+    let normalized = lo_hi.normalize(&bounds.q01);
+    assert_eq!(normalized[0], -1.0);
+    assert_eq!(&normalized[2..], &[0.0, 0.0]);
+    assert!((lo_hi.normalize(&bounds.q99)[0] - 1.0).abs() < 1e-6);
+    // The model reads a raw state as the same model without bounds reads the normalized one.
+    let mut unscaled = model.deep_clone().unwrap();
+    unscaled.set_proprio_bounds(None).unwrap();
+    let (frame, state) = (&data.samples[0].image, states[0]);
+    assert_eq!(
+        model.predict(frame, INSTRUCTIONS[0], Some(state)).unwrap(),
+        unscaled
+            .predict(frame, INSTRUCTIONS[0], Some(&bounds.normalize(state)))
+            .unwrap()
+    );
+    assert_ne!(
+        model.predict(frame, INSTRUCTIONS[0], Some(state)).unwrap(),
+        unscaled
+            .predict(frame, INSTRUCTIONS[0], Some(state))
+            .unwrap()
+    );
+    // The checkpoint keeps the bounds, and further training on other data does not move them.
+    let loaded = PolicyModel::from_safetensors(&model.to_safetensors().unwrap()).unwrap();
+    assert_eq!(loaded.config().proprio_bounds.as_ref(), Some(&bounds));
+    let (again, _) = bc(&loaded, &dataset(64, 14), None, &config, &mut |_| {}).unwrap();
+    assert_eq!(again.config().proprio_bounds.as_ref(), Some(&bounds));
+    // Bounds of another width are refused with the field named.
+    let error = unscaled
+        .set_proprio_bounds(Some(ProprioBounds {
+            q01: vec![0.0],
+            q99: vec![1.0],
+        }))
+        .unwrap_err()
+        .to_string();
+    assert!(error.contains("proprio_bounds"), "{error}");
+}
