@@ -267,18 +267,21 @@ impl ProprioBounds {
     /// `state` mapped to the bounds' [-1, 1] (a value whose bounds coincide maps to its offset
     /// from them, unscaled).
     pub fn normalize(&self, state: &[f32]) -> Vec<f32> {
-        state
-            .iter()
-            .zip(self.q01.iter().zip(&self.q99))
-            .map(|(&v, (&lo, &hi))| {
-                let range = hi - lo;
-                if range > 1e-6 {
-                    2.0 * (v - lo) / range - 1.0
-                } else {
-                    v - lo
-                }
-            })
-            .collect()
+        let mut values = state.to_vec();
+        self.normalize_in_place(&mut values);
+        values
+    }
+
+    /// [`Self::normalize`] without allocating, for the model's input batch.
+    pub fn normalize_in_place(&self, state: &mut [f32]) {
+        for (v, (&lo, &hi)) in state.iter_mut().zip(self.q01.iter().zip(&self.q99)) {
+            let range = hi - lo;
+            *v = if range > 1e-6 {
+                2.0 * (*v - lo) / range - 1.0
+            } else {
+                *v - lo
+            };
+        }
     }
 
     fn check(&self, width: usize) -> Result<()> {

@@ -415,11 +415,10 @@ impl PolicyModel {
                         message: format!("is {state:?}; the model expects {width} finite values"),
                     });
                 }
-                match &self.config.proprio_bounds {
-                    Some(bounds) => {
-                        values[i * width..(i + 1) * width].copy_from_slice(&bounds.normalize(state))
-                    }
-                    None => values[i * width..(i + 1) * width].copy_from_slice(state),
+                let row = &mut values[i * width..(i + 1) * width];
+                row.copy_from_slice(state);
+                if let Some(bounds) = &self.config.proprio_bounds {
+                    bounds.normalize_in_place(row);
                 }
                 present[i] = 1.0;
             }
