@@ -106,6 +106,9 @@ pub struct ScriptedOperator {
     pause_steps: usize,
     wait_steps: usize,
     phase_steps: usize,
+    /// The gripper value of the last command (1 before the first): a hesitation pause holds
+    /// it, so a pause never opens or closes the gripper by itself.
+    last_gripper: f64,
     grasp_yaw_rad: Option<f64>,
     /// TCP height above the object's bottom when it was grasped.
     hold_height_m: f64,
@@ -155,6 +158,7 @@ impl ScriptedOperator {
             pause_steps: 0,
             wait_steps: 0,
             phase_steps: 0,
+            last_gripper: 1.0,
             grasp_yaw_rad: None,
             hold_height_m: 0.0,
             retreat_goal: None,
@@ -232,22 +236,25 @@ impl ScriptedOperator {
 
     /// The next command for the observed state.
     pub fn command(&mut self, state: &TabletopState) -> [f64; 7] {
+        self.phase_steps += 1;
+        // A pause holds the last gripper command. Returning the value of the phase just
+        // entered instead closed the gripper at the start of `Close` before its wait re-opened
+        // it (39 of 100 cube episodes closed, opened and closed again at the grasp).
+        let command = if self.pause_steps > 0 {
+            self.pause_steps -= 1;
+            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, self.last_gripper]
+        } else {
+            self.phase_command(state)
+        };
+        self.last_gripper = command[6];
+        command
+    }
+
+    /// The command of the current phase (no pause).
+    fn phase_command(&mut self, state: &TabletopState) -> [f64; 7] {
         let tcp = state.frames.tcp;
         let object = state.task.object();
         let target = state.task.target();
-        let open = if matches!(
-            self.phase,
-            Phase::Close | Phase::Lift | Phase::Carry | Phase::Lower
-        ) {
-            0.0
-        } else {
-            1.0
-        };
-        self.phase_steps += 1;
-        if self.pause_steps > 0 {
-            self.pause_steps -= 1;
-            return [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, open];
-        }
         let object_position = state.object_pose.translation.vector;
         let yaw_now = tcp_yaw(&tcp);
         let object_yaw = {

@@ -194,6 +194,56 @@ mod tests {
         );
     }
 
+    /// Regression: a hesitation pause returned the gripper value of the phase just entered,
+    /// so 39 of 100 cube episodes closed, re-opened and closed again at the grasp. Every
+    /// successful episode now closes once on the object and opens once to release it; the
+    /// only other closes are re-grasps after a miss (the gripper shut on nothing).
+    #[test]
+    fn every_successful_episode_closes_once_and_opens_once() {
+        let arm: Arc<dyn ArmKinematics> = Arc::new(UrdfArm::fr3().unwrap());
+        let params = TeleopParams {
+            episodes: 40,
+            image_width: 16,
+            image_height: 16,
+            ..TeleopParams::default()
+        };
+        let camera = default_camera().unwrap();
+        for task in [Task::CubePad, Task::CupCoaster, Task::MangoPlate] {
+            let episodes = record_episodes(&arm, &camera, None, task, &params).unwrap();
+            let (mut successes, mut without_miss) = (0, 0);
+            for episode in episodes.iter().filter(|e| e.meta.success) {
+                successes += 1;
+                let steps = &episode.steps;
+                // Each closed stretch of commands, and the gripper width at its end.
+                let mut stretches = Vec::new();
+                let mut start = None;
+                for (i, step) in steps.iter().enumerate() {
+                    match (start, step.action[6] <= 0.5) {
+                        (None, true) => start = Some(i),
+                        (Some(s), false) => {
+                            stretches.push((s, step.gripper_width_m));
+                            start = None;
+                        }
+                        _ => {}
+                    }
+                }
+                assert!(start.is_none(), "{}: never released", episode.meta.episode_id);
+                let misses = stretches.iter().filter(|(_, width)| *width < 0.002).count();
+                let grasps = stretches.len() - misses;
+                assert_eq!(
+                    grasps,
+                    1,
+                    "{}: {} closes on the object; stretches (start step, width at the open) {stretches:?}",
+                    episode.meta.episode_id,
+                    grasps
+                );
+                without_miss += usize::from(misses == 0);
+            }
+            assert!(successes >= 36, "{task}: {successes} of 40 succeeded");
+            assert!(without_miss >= 30, "{task}: {without_miss} without a miss");
+        }
+    }
+
     /// Replays, open loop, the first action of every dataset row of an episode from the
     /// episode's own initial state.
     struct ReplayRows {
