@@ -94,22 +94,51 @@ fn load_inner(
                     "{table_name} › {} › {}",
                     row.label, spec.column_labels[column]
                 );
-                let nodes = builder.add_recipe(&cell.recipe, &context)?;
+                let mut instances = Vec::new();
+                for replicate in &cell.replicates {
+                    let context = if replicate.assignment.is_empty() {
+                        context.clone()
+                    } else {
+                        format!("{context} › {}", assignment_label(&replicate.assignment))
+                    };
+                    let nodes = builder.add_recipe(&replicate.recipe, &context)?;
+                    instances.push(nodes);
+                }
                 if cell.absent {
                     row_cells.push(None);
                     continue;
                 }
-                let index = nodes[&cell.node];
-                if !builder.graph.nodes[index].outputs.contains(&cell.output) {
-                    let outputs = builder.graph.nodes[index].outputs.join(", ");
-                    return Err(Diagnostic::at(
-                        sources,
-                        cell.span,
-                        format!("node `{}` has no output `{}`", cell.node, cell.output),
-                    )
-                    .with_hint(format!("its outputs: {outputs}")));
+                let mut sources_of_cell = Vec::new();
+                for nodes in &instances {
+                    let index = nodes[&cell.node];
+                    if !builder.graph.nodes[index].outputs.contains(&cell.output) {
+                        let outputs = builder.graph.nodes[index].outputs.join(", ");
+                        return Err(Diagnostic::at(
+                            sources,
+                            cell.span,
+                            format!("node `{}` has no output `{}`", cell.node, cell.output),
+                        )
+                        .with_hint(format!("its outputs: {outputs}")));
+                    }
+                    sources_of_cell.push((index, cell.output.clone()));
                 }
-                row_cells.push(Some((index, cell.output.clone())));
+                match &spec.reduce {
+                    Some(reduce) => {
+                        let index = add_reduce_node(
+                            registry,
+                            &mut builder.graph,
+                            reduce,
+                            cell,
+                            &sources_of_cell,
+                            &context,
+                        )
+                        .map_err(|message| {
+                            Diagnostic::new(format!("{table_name}: {message}"))
+                        })?;
+                        row_cells.push(Some((index, "cell".to_string())));
+                    }
+                    None => row_cells.push(Some(sources_of_cell[0].clone())),
+                }
             }
             cells.push(row_cells);
         }
@@ -144,6 +173,67 @@ fn load_inner(
     }
 }
 
+/// `train_seed=1, task=cup_coaster`: a replicate in node labels.
+fn assignment_label(assignment: &serde_json::Map<String, serde_json::Value>) -> String {
+    assignment
+        .iter()
+        .map(|(param, value)| match value {
+            serde_json::Value::String(text) => format!("{param}={text}"),
+            other => format!("{param}={other}"),
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// The node that combines a cell's replicates: inputs `r0`, `r1`, … in replicate order, the
+/// replicates' assignments as its `replicates` parameter, one output `cell`.
+fn add_reduce_node(
+    registry: &Registry,
+    graph: &mut Graph,
+    reduce: &str,
+    cell: &crate::recipe::table_file::CellSpec,
+    replicate_outputs: &[(usize, String)],
+    context: &str,
+) -> Result<usize, String> {
+    let op = registry.get(reduce).ok_or_else(|| {
+        format!("`reduce` names `{reduce}`, which is no op (`gra-repro ops` lists them)")
+    })?;
+    let replicates: Vec<serde_json::Value> = cell
+        .replicates
+        .iter()
+        .map(|r| serde_json::Value::Object(r.assignment.clone()))
+        .collect();
+    let prepared = op
+        .prepare(
+            &serde_json::json!({ "replicates": replicates }),
+            &Default::default(),
+        )
+        .map_err(|e| format!("`reduce = \"{reduce}\"` cannot combine replicates: {}", e.message))?;
+    if !prepared.signature.outputs.iter().any(|o| o == "cell") {
+        return Err(format!(
+            "`reduce = \"{reduce}\"` has no output `cell`; a reduce op writes the table cell"
+        ));
+    }
+    let inputs = replicate_outputs
+        .iter()
+        .enumerate()
+        .map(|(i, (index, output))| (format!("r{i}"), (*index, output.clone())))
+        .collect();
+    Ok(graph.insert(GraphNode {
+        id: Digest([0; 32]),
+        op: op.name(),
+        op_version: op.version(),
+        fingerprint: op.fingerprint(),
+        params: prepared.key_params,
+        run_params: prepared.run_params,
+        local: prepared.local,
+        inputs,
+        outputs: prepared.signature.outputs,
+        determinism: prepared.determinism,
+        labels: vec![format!("{context} › reduce")],
+    }))
+}
+
 fn add_report_node(
     registry: &Registry,
     graph: &mut Graph,
@@ -173,6 +263,12 @@ fn add_report_node(
         "column_templates": spec.column_templates,
         "absent": absent,
     });
+    let mut params = params;
+    if spec.rows.iter().any(|r| r.delta_vs.is_some()) {
+        params["row_delta_vs"] = serde_json::json!(
+            spec.rows.iter().map(|r| r.delta_vs.clone()).collect::<Vec<_>>()
+        );
+    }
     let prepared = op
         .prepare(&params, &Default::default())
         .expect("the engine writes valid report.table parameters");

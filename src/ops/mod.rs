@@ -7,6 +7,7 @@ pub mod eval;
 pub mod exec;
 pub mod geometry;
 pub mod model_tree;
+pub mod reduce_success;
 pub mod report_preservation_figure;
 pub mod report_stage1_overlays;
 pub mod report_table;
@@ -35,6 +36,7 @@ pub fn registry() -> Registry {
         Typed::<geometry::derive_waypoints::DeriveWaypoints>::boxed(),
         Typed::<geometry::project_proprio::ProjectProprio>::boxed(),
         Typed::<geometry::retarget_actions::RetargetActions>::boxed(),
+        Typed::<reduce_success::ReduceSuccess>::boxed(),
         Typed::<report_preservation_figure::PreservationFigure>::boxed(),
         Typed::<report_stage1_overlays::Stage1Overlays>::boxed(),
         Typed::<report_table::ReportTable>::boxed(),

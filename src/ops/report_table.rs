@@ -24,6 +24,9 @@ pub struct ReportTableParams {
     /// Cells no node fills (`r{row}c{column}`), written as the missing value "—".
     #[serde(default)]
     pub absent: Vec<String>,
+    /// Per row, its own reference row for the delta (a row's `delta_vs`); empty for none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub row_delta_vs: Vec<Option<String>>,
 }
 
 /// The input name of a cell.
@@ -70,6 +73,7 @@ impl TypedOp for ReportTable {
             rows.push(RowData {
                 label: label.clone(),
                 cells,
+                delta_vs: params.row_delta_vs.get(r).cloned().flatten(),
             });
         }
         let table = TableData {

@@ -31,8 +31,20 @@ pub struct TableFile {
     /// its label, and may name its own cell node and template.
     #[serde(default)]
     pub column: Vec<ColumnFile>,
-    /// The node output that fills a cell, as `node.output`; a JSON object of named numbers.
+    /// The node output that fills a cell, as `node.output`; a JSON object of named numbers
+    /// (with `replicates`, the output each replicate gives `reduce`, e.g. `eval.trials`).
     pub cell: String,
+    /// Recipe parameters each cell is built for several values of, e.g. training seeds:
+    /// `replicates = { train_seed = [0, 1, 2] }`, or a list of the scale profile,
+    /// `{ train_seed = "${scale.train_seeds}" }`. Every combination (parameters in name order)
+    /// is one instance of the cell's recipe; `reduce` combines their `cell` outputs into the
+    /// cell. Identical nodes of different instances still run once.
+    #[serde(default)]
+    pub replicates: BTreeMap<String, serde_json::Value>,
+    /// The op that combines a cell's replicates (its inputs `r0`, `r1`, … in replicate order)
+    /// into the cell, e.g. `reduce.success`; required with `replicates`.
+    #[serde(default)]
+    pub reduce: Option<String>,
     /// How cells, means and deltas are written.
     #[serde(default)]
     pub format: CellFormat,
@@ -54,6 +66,10 @@ pub struct RowFile {
     /// Overrides the table's `cell` for this row.
     #[serde(default)]
     pub cell: Option<String>,
+    /// The label of this row's own reference row for the delta column (instead of
+    /// `format.delta_vs`), e.g. a 100-demo row against its 25-demo row.
+    #[serde(default)]
+    pub delta_vs: Option<String>,
     /// Labels of `[[column]]`s this row has no value for (the recipe lacks what they measure,
     /// such as an action head); written as the format's missing value, "—".
     #[serde(default)]

@@ -210,7 +210,7 @@ pub fn load_recipe(
 }
 
 /// Loads the scale profile, or `None` when the recipe is outside a project with scales.
-fn load_scale(
+pub(crate) fn load_scale(
     sources: &mut Sources,
     recipe_path: &Path,
     requested: Option<&str>,

@@ -28,6 +28,8 @@ pub struct TableSpec {
     pub column_templates: Vec<Option<String>>,
     pub format: CellFormat,
     pub rows: Vec<RowSpec>,
+    /// The op that combines each cell's replicates, when the table has `replicates`.
+    pub reduce: Option<String>,
 }
 
 /// A row: its label and one cell per column.
@@ -35,13 +37,19 @@ pub struct TableSpec {
 pub struct RowSpec {
     pub label: String,
     pub label_span: Span,
+    /// The row's own reference row for the delta.
+    pub delta_vs: Option<String>,
     pub cells: Vec<CellSpec>,
 }
 
-/// A cell: the recipe instantiated for it and the node output that fills it.
+/// A cell: the recipe instantiated for it and the node output that fills it. With
+/// `replicates`, `recipe` and `overrides` are the first replicate's.
 #[derive(Clone, Debug)]
 pub struct CellSpec {
     pub recipe: RecipeSpec,
+    /// One instance per combination of the table's replicate values (one, unassigned, in a
+    /// table without replicates).
+    pub replicates: Vec<Replicate>,
     pub node: String,
     pub output: String,
     /// Where the cell reference was written (the table's or the row's `cell`).
@@ -50,6 +58,14 @@ pub struct CellSpec {
     pub overrides: Vec<Override>,
     /// The row lists this column in `absent`: no node fills it, it is written as missing.
     pub absent: bool,
+}
+
+/// One instance of a cell's recipe: the replicate parameters' values and the recipe.
+#[derive(Clone, Debug)]
+pub struct Replicate {
+    /// Parameter → value, e.g. `{"train_seed": 1}`; empty without replicates.
+    pub assignment: serde_json::Map<String, serde_json::Value>,
+    pub recipe: RecipeSpec,
 }
 
 /// Whether a file is a table (it has `[[row]]`) rather than a recipe.
@@ -169,6 +185,7 @@ pub fn load_table(
         None => column_items.iter().map(item_label).collect(),
     };
 
+    let replicates = replicate_combinations(sources, path, &table, &typed, &scale, cli_overrides)?;
     let base_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
     let rows_entry = table.get("row").expect("serde checked `row`");
     let Value::Array(row_items) = &rows_entry.item.value else {
@@ -245,17 +262,35 @@ pub fn load_table(
                     item: item.clone(),
                 });
             }
-            overrides.extend(cli_overrides.iter().cloned());
-            let options = LoadOptions {
-                scale: Some(scale.clone()),
-                overrides: overrides.clone(),
-            };
-            let recipe = load_recipe(
-                sources,
-                &base_dir.join(&row_file.recipe),
-                Some(recipe_span),
-                &options,
-            )?;
+            let mut instances = Vec::new();
+            for combination in &replicates {
+                let mut overrides = overrides.clone();
+                let mut assignment = serde_json::Map::new();
+                for (param, item) in combination {
+                    overrides.push(Override {
+                        path: param.split('.').map(str::to_string).collect(),
+                        path_span: item.span,
+                        item: item.clone(),
+                    });
+                    let value = item
+                        .to_json()
+                        .map_err(|e| Diagnostic::at(sources, e.span, e.message))?;
+                    assignment.insert(param.clone(), value);
+                }
+                overrides.extend(cli_overrides.iter().cloned());
+                let options = LoadOptions {
+                    scale: Some(scale.clone()),
+                    overrides: overrides.clone(),
+                };
+                let recipe = load_recipe(
+                    sources,
+                    &base_dir.join(&row_file.recipe),
+                    Some(recipe_span),
+                    &options,
+                )?;
+                instances.push((assignment, recipe, overrides));
+            }
+            let (_, recipe, overrides) = instances[0].clone();
             let (cell_item, node, output) = &column_cells[column];
             let absent = row_file.absent.contains(&column_labels[column]);
             if !absent && !recipe.nodes.contains_key(node) {
@@ -282,6 +317,10 @@ pub fn load_table(
             }
             cells.push(CellSpec {
                 recipe,
+                replicates: instances
+                    .into_iter()
+                    .map(|(assignment, recipe, _)| Replicate { assignment, recipe })
+                    .collect(),
                 node: node.clone(),
                 output: output.clone(),
                 span: cell_item.span,
@@ -292,6 +331,7 @@ pub fn load_table(
         rows.push(RowSpec {
             label: row_file.label.clone(),
             label_span,
+            delta_vs: row_file.delta_vs.clone(),
             cells,
         });
     }
@@ -312,6 +352,26 @@ pub fn load_table(
             rows.iter().map(|r| r.label.as_str()),
         )));
     }
+    for (row_index, row) in rows.iter().enumerate() {
+        let Some(reference) = &row.delta_vs else {
+            continue;
+        };
+        if !rows.iter().any(|r| &r.label == reference) {
+            let row_table = row_items[row_index].value.as_table();
+            let span = row_table
+                .and_then(|t| t.get("delta_vs"))
+                .map_or(row.label_span, |e| e.item.span);
+            return Err(Diagnostic::at(
+                sources,
+                span,
+                format!("`delta_vs` names `{reference}`, which is no row's label"),
+            )
+            .with_optional_hint(did_you_mean(
+                reference,
+                rows.iter().map(|r| r.label.as_str()),
+            )));
+        }
+    }
     Ok(TableSpec {
         file,
         path: path.to_path_buf(),
@@ -323,7 +383,119 @@ pub fn load_table(
         column_templates: typed.column.iter().map(|c| c.value.clone()).collect(),
         format: typed.format,
         rows,
+        reduce: typed.reduce,
     })
+}
+
+/// Every combination of the table's replicate values, parameters in name order (one empty
+/// combination without replicates). A list is written in the table or named in the scale
+/// profile as `"${scale.NAME}"` (a `--set scale.NAME=[…]` wins over the profile).
+fn replicate_combinations(
+    sources: &mut Sources,
+    path: &Path,
+    table: &Table,
+    typed: &TableFile,
+    scale: &str,
+    cli_overrides: &[Override],
+) -> Result<Vec<Vec<(String, Item)>>, Diagnostic> {
+    let Some(entry) = table.get("replicates") else {
+        return Ok(vec![Vec::new()]);
+    };
+    let Some(replicates) = entry.item.value.as_table() else {
+        return Err(Diagnostic::at(
+            sources,
+            entry.item.span,
+            "`replicates` maps parameters to lists of values",
+        )
+        .with_hint("write for example `replicates = { train_seed = [0, 1, 2] }`"));
+    };
+    if typed.reduce.is_none() {
+        return Err(Diagnostic::at(
+            sources,
+            entry.key_span,
+            "`replicates` needs a `reduce` op that combines them into the cell",
+        )
+        .with_hint("add `reduce = \"reduce.success\"` (pools `eval.trials` into a success cell)"));
+    }
+    let mut scale_table: Option<Table> = None;
+    let mut combinations: Vec<Vec<(String, Item)>> = vec![Vec::new()];
+    for (param, entry) in &replicates.entries {
+        let values: Vec<Item> = match &entry.item.value {
+            Value::Array(items) => items.clone(),
+            Value::String(text) => {
+                let Some(name) = text
+                    .strip_prefix("${scale.")
+                    .and_then(|rest| rest.strip_suffix('}'))
+                else {
+                    return Err(Diagnostic::at(
+                        sources,
+                        entry.item.span,
+                        format!("replicates of `{param}`: a list, or `\"${{scale.NAME}}\"`"),
+                    ));
+                };
+                let from_cli = cli_overrides
+                    .iter()
+                    .find(|o| o.path.len() == 2 && o.path[0] == "scale" && o.path[1] == name)
+                    .map(|o| o.item.clone());
+                let item = match from_cli {
+                    Some(item) => item,
+                    None => {
+                        if scale_table.is_none() {
+                            scale_table =
+                                super::recipe_file::load_scale(sources, path, Some(scale))?;
+                        }
+                        let found = scale_table.as_ref().and_then(|t| t.get(name));
+                        let Some(found) = found else {
+                            return Err(Diagnostic::at(
+                                sources,
+                                entry.item.span,
+                                format!("the scale profile `{scale}` has no value `{name}`"),
+                            )
+                            .with_optional_hint(scale_table.as_ref().and_then(|t| {
+                                did_you_mean(name, t.keys())
+                            })));
+                        };
+                        found.item.clone()
+                    }
+                };
+                match item.value {
+                    Value::Array(items) => items,
+                    _ => {
+                        return Err(Diagnostic::at(
+                            sources,
+                            item.span,
+                            format!("`scale.{name}` must be a list of values of `{param}`"),
+                        ));
+                    }
+                }
+            }
+            _ => {
+                return Err(Diagnostic::at(
+                    sources,
+                    entry.item.span,
+                    format!("replicates of `{param}`: a list, or `\"${{scale.NAME}}\"`"),
+                ));
+            }
+        };
+        if values.is_empty() {
+            return Err(Diagnostic::at(
+                sources,
+                entry.item.span,
+                format!("replicates of `{param}`: the list is empty"),
+            ));
+        }
+        combinations = combinations
+            .into_iter()
+            .flat_map(|prefix| {
+                values.iter().map(move |value| {
+                    let mut next = prefix.clone();
+                    next.push((param.clone(), value.clone()));
+                    next
+                })
+            })
+            .collect();
+    }
+    Ok(combinations)
 }
 
 /// The span of `field` in a table item, or the item's.

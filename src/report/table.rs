@@ -5,6 +5,7 @@
 //! have its own template (columns of different measurements); a `null` cell (a row without
 //! the measurement) or a template field whose value is `null` is written as [`MISSING`].
 
+use super::statistics::{Bootstrap, CellOutcomes, Interval, bootstrap_mean};
 use serde::{Deserialize, Serialize};
 
 /// How a missing value is written (Markdown, CSV, JSON text; LaTeX `---`).
@@ -23,7 +24,19 @@ pub struct TableFormat {
     pub decimals: Option<usize>,
     /// The label of the row deltas are taken against.
     pub delta_vs: Option<String>,
+    /// Write the mean and the delta with their 95 % bootstrap intervals, from the cells'
+    /// per-trial `outcomes` (cells of `reduce.success`): the mean resampled over replicates
+    /// and trials, the delta paired with the same trials of the `delta_vs` row
+    /// ([`super::statistics::bootstrap_mean`]).
+    pub intervals: bool,
+    /// Bootstrap resamples (default 10,000).
+    pub bootstrap_resamples: Option<usize>,
+    /// Seed of the bootstrap draws (default 0).
+    pub bootstrap_seed: Option<u64>,
 }
+
+/// The default number of bootstrap resamples.
+pub const BOOTSTRAP_RESAMPLES: usize = 10_000;
 
 /// A table ready to render.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -43,6 +56,35 @@ pub struct TableData {
 pub struct RowData {
     pub label: String,
     pub cells: Vec<serde_json::Value>,
+    /// This row's own reference row for the delta (instead of `format.delta_vs`).
+    #[serde(default)]
+    pub delta_vs: Option<String>,
+}
+
+/// Each row's reference row for the delta: its own `delta_vs`, else the table's; `None` for
+/// the reference itself and where neither is set.
+fn references(table: &TableData) -> Result<Vec<Option<usize>>, String> {
+    table
+        .rows
+        .iter()
+        .enumerate()
+        .map(|(i, row)| {
+            let Some(label) = row.delta_vs.as_ref().or(table.format.delta_vs.as_ref()) else {
+                return Ok(None);
+            };
+            let index = table
+                .rows
+                .iter()
+                .position(|r| &r.label == label)
+                .ok_or_else(|| format!("`delta_vs` names `{label}`, which is no row"))?;
+            Ok((index != i).then_some(index))
+        })
+        .collect()
+}
+
+/// Whether the table has a delta column.
+fn has_delta(table: &TableData) -> bool {
+    table.format.delta_vs.is_some() || table.rows.iter().any(|r| r.delta_vs.is_some())
 }
 
 /// A rendered table.
@@ -149,6 +191,92 @@ fn write_cell(pieces: &[Piece], cell: &serde_json::Value) -> Result<String, Stri
     Ok(out)
 }
 
+/// A cell's `outcomes[replicate][trial]` and `trial_seeds`, for the bootstrap.
+fn outcomes_of(
+    row: &RowData,
+    column: usize,
+) -> Result<(CellOutcomes, Option<&serde_json::Value>), String> {
+    let cell = &row.cells[column];
+    let outcomes = field(cell, "outcomes")
+        .and_then(serde_json::Value::as_array)
+        .ok_or_else(|| {
+            format!(
+                "row `{}`: `intervals` needs per-trial `outcomes` in every cell; \
+                 give the table `replicates` and `reduce = \"reduce.success\"`",
+                row.label
+            )
+        })?;
+    let parsed = outcomes
+        .iter()
+        .map(|replicate| {
+            replicate
+                .as_array()
+                .map(|trials| trials.iter().map(|t| t.as_u64() == Some(1)).collect())
+                .ok_or_else(|| format!("row `{}`: `outcomes` is not a list of lists", row.label))
+        })
+        .collect::<Result<Vec<Vec<bool>>, String>>()?;
+    Ok((parsed, field(cell, "trial_seeds")))
+}
+
+/// (mean, its interval, delta, its interval) per row, from the per-trial outcomes.
+#[allow(clippy::type_complexity)]
+fn row_intervals(
+    table: &TableData,
+) -> Result<Vec<(Interval, Option<(f64, Interval)>)>, String> {
+    let bootstrap = Bootstrap {
+        resamples: table.format.bootstrap_resamples.unwrap_or(BOOTSTRAP_RESAMPLES),
+        seed: table.format.bootstrap_seed.unwrap_or(0),
+    };
+    let columns = table.column_labels.len();
+    let mut outcomes = Vec::new();
+    for row in &table.rows {
+        outcomes.push(
+            (0..columns)
+                .map(|c| outcomes_of(row, c))
+                .collect::<Result<Vec<_>, _>>()?,
+        );
+    }
+    let references = references(table)?;
+    let mut out = Vec::new();
+    for (r, row) in table.rows.iter().enumerate() {
+        let cells: Vec<CellOutcomes> = outcomes[r].iter().map(|(o, _)| o.clone()).collect();
+        let (_, mean_interval) =
+            bootstrap_mean(&cells, None, bootstrap).map_err(|e| format!("row `{}`: {e}", row.label))?;
+        let delta = match references[r] {
+            Some(reference) => {
+                for c in 0..columns {
+                    if outcomes[r][c].1 != outcomes[reference][c].1 {
+                        return Err(format!(
+                            "row `{}`, column `{}`: its trials start from other initial states \
+                             than the `{}` row's, so they cannot be paired",
+                            row.label, table.column_labels[c], table.rows[reference].label
+                        ));
+                    }
+                }
+                let reference_cells: Vec<CellOutcomes> =
+                    outcomes[reference].iter().map(|(o, _)| o.clone()).collect();
+                Some(
+                    bootstrap_mean(&cells, Some(&reference_cells), bootstrap)
+                        .map_err(|e| format!("row `{}`: {e}", row.label))?,
+                )
+            }
+            None => None,
+        };
+        out.push((mean_interval, delta));
+    }
+    Ok(out)
+}
+
+/// `45.2 [38.0, 52.1]` or `+3.1 [−2.0, +8.3]`.
+fn with_interval(value: f64, interval: Interval, decimals: usize, sign: bool) -> String {
+    format!(
+        "{} [{}, {}]",
+        number(value, Some(decimals), sign),
+        number(interval.low, Some(decimals), sign),
+        number(interval.high, Some(decimals), sign)
+    )
+}
+
 /// Renders a table in every format.
 pub fn render(table: &TableData) -> Result<Rendered, String> {
     let template = table
@@ -170,7 +298,7 @@ pub fn render(table: &TableData) -> Result<Rendered, String> {
         })
     });
     let decimals = table.format.decimals.unwrap_or(1);
-    let wants_mean = table.format.mean || table.format.delta_vs.is_some();
+    let wants_mean = table.format.mean || has_delta(table);
 
     let mut text_rows: Vec<Vec<String>> = Vec::new();
     let mut means: Vec<Option<f64>> = Vec::new();
@@ -205,16 +333,12 @@ pub fn render(table: &TableData) -> Result<Rendered, String> {
         };
         means.push(mean);
     }
-    let reference_mean = match &table.format.delta_vs {
-        Some(label) => {
-            let index = table
-                .rows
-                .iter()
-                .position(|r| &r.label == label)
-                .ok_or_else(|| format!("`delta_vs` names `{label}`, which is no row"))?;
-            means[index]
-        }
-        None => None,
+    let references = references(table)?;
+
+    let intervals = if table.format.intervals && wants_mean {
+        Some(row_intervals(table)?)
+    } else {
+        None
     };
 
     let mut header: Vec<String> = vec![String::new()];
@@ -222,8 +346,13 @@ pub fn render(table: &TableData) -> Result<Rendered, String> {
     if table.format.mean {
         header.push("Mean".to_string());
     }
-    if let Some(label) = &table.format.delta_vs {
-        header.push(format!("Δ vs {label}"));
+    if has_delta(table) {
+        header.push(match &table.format.delta_vs {
+            Some(label) if table.rows.iter().all(|r| r.delta_vs.is_none()) => {
+                format!("Δ vs {label}")
+            }
+            _ => "Δ vs reference".to_string(),
+        });
     }
     let mut body: Vec<Vec<String>> = Vec::new();
     let mut json_rows = Vec::new();
@@ -235,19 +364,41 @@ pub fn render(table: &TableData) -> Result<Rendered, String> {
             "cells": row.cells,
             "text": text_rows[i],
         });
+        let row_interval = intervals.as_ref().map(|all| all[i]);
         if table.format.mean {
             let mean = means[i].expect("computed when wanted");
-            line.push(number(mean, Some(decimals), false));
+            match row_interval {
+                Some((interval, _)) => {
+                    line.push(with_interval(mean, interval, decimals, false));
+                    json_row["mean_ci"] = serde_json::json!([interval.low, interval.high]);
+                }
+                None => line.push(number(mean, Some(decimals), false)),
+            }
             json_row["mean"] = serde_json::json!(mean);
         }
-        if let Some(label) = &table.format.delta_vs {
-            let delta = means[i].expect("computed") - reference_mean.expect("computed");
-            if &row.label == label {
-                line.push("—".to_string());
+        if has_delta(table) {
+            if let Some(reference) = references[i] {
+                let delta = means[i].expect("computed") - means[reference].expect("computed");
+                json_row["delta"] = serde_json::json!(delta);
+                json_row["delta_vs"] = serde_json::json!(table.rows[reference].label);
+                match row_interval.and_then(|(_, delta)| delta) {
+                    Some((_, interval)) => {
+                        line.push(with_interval(delta, interval, decimals, true));
+                        json_row["delta_ci"] = serde_json::json!([interval.low, interval.high]);
+                        json_row["delta_excludes_zero"] =
+                            serde_json::json!(interval.excludes_zero());
+                    }
+                    None => line.push(number(delta, Some(decimals), true)),
+                }
             } else {
-                line.push(number(delta, Some(decimals), true));
+                line.push(MISSING.to_string());
+                let is_reference = table.format.delta_vs.as_ref() == Some(&row.label);
+                json_row["delta"] = if is_reference {
+                    serde_json::json!(0.0)
+                } else {
+                    serde_json::Value::Null
+                };
             }
-            json_row["delta"] = serde_json::json!(delta);
         }
         body.push(line);
         json_rows.push(json_row);
@@ -403,6 +554,7 @@ mod tests {
                         json!({"succ": 12, "rate": 40.0}),
                         json!({"succ": 9, "rate": 30.0}),
                     ],
+                    delta_vs: None,
                 },
                 RowData {
                     label: "GRA".into(),
@@ -410,6 +562,7 @@ mod tests {
                         json!({"succ": 21, "rate": 70.0}),
                         json!({"succ": 18, "rate": 60.0}),
                     ],
+                    delta_vs: None,
                 },
             ],
             format: TableFormat {
@@ -418,6 +571,7 @@ mod tests {
                 field: None,
                 decimals: None,
                 delta_vs: Some("Real-only".into()),
+                ..TableFormat::default()
             },
         }
     }
@@ -472,14 +626,17 @@ mod tests {
                 RowData {
                     label: "Pre-trained".into(),
                     cells: vec![probe.clone(), serde_json::Value::Null],
+                    delta_vs: None,
                 },
                 RowData {
                     label: "GRA".into(),
                     cells: vec![probe.clone(), json!({"pos_mm": null})],
+                    delta_vs: None,
                 },
                 RowData {
                     label: "Real-only".into(),
                     cells: vec![probe.clone(), probe],
+                    delta_vs: None,
                 },
             ],
             format: TableFormat::default(),
@@ -505,6 +662,41 @@ mod tests {
             "{}",
             rendered.markdown
         );
+    }
+
+    fn pooled(successes: usize, trials: usize) -> serde_json::Value {
+        let outcomes: Vec<u8> = (0..trials).map(|i| u8::from(i < successes)).collect();
+        let seeds: Vec<u64> = (0..trials as u64).collect();
+        json!({
+            "succ": successes,
+            "rate": 100.0 * successes as f64 / trials as f64,
+            "outcomes": [outcomes],
+            "trial_seeds": [seeds],
+        })
+    }
+
+    #[test]
+    fn intervals_come_from_the_outcomes_and_pair_the_delta() {
+        let mut t = table();
+        t.format.intervals = true;
+        t.format.bootstrap_resamples = Some(2000);
+        t.rows[0].cells = vec![pooled(20, 100), pooled(30, 100)];
+        t.rows[1].cells = vec![pooled(60, 100), pooled(70, 100)];
+        let rendered = render(&t).unwrap();
+        let gra = &rendered.json["rows"][1];
+        assert_eq!(gra["delta"], json!(40.0));
+        assert_eq!(gra["delta_excludes_zero"], json!(true));
+        let text = gra["text"].clone();
+        assert_eq!(text, json!(["60 / 60.0", "70 / 70.0"]));
+        let line = rendered.markdown.lines().last().unwrap();
+        assert!(line.contains("65.0 ["), "{line}");
+        assert!(line.contains("+40.0 [+"), "{line}");
+        // Other initial states cannot be paired.
+        t.rows[1].cells[1]["trial_seeds"] = json!([(100..200).collect::<Vec<u64>>()]);
+        assert!(render(&t).unwrap_err().contains("cannot be paired"));
+        // Cells without outcomes say what to add.
+        t.rows[1].cells[1] = json!({"succ": 1, "rate": 1.0});
+        assert!(render(&t).unwrap_err().contains("reduce.success"));
     }
 
     #[test]
