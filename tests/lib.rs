@@ -15,6 +15,7 @@ mod keys;
 mod measure_columns;
 mod pipeline_ops;
 mod plan;
+mod replicates;
 mod run;
 mod schema;
 mod show_gc;

@@ -264,6 +264,9 @@ fn add_report_node(
         "absent": absent,
     });
     let mut params = params;
+    if let Some(figure) = &spec.figure {
+        params["figure"] = serde_json::json!(figure);
+    }
     if spec.rows.iter().any(|r| r.delta_vs.is_some()) {
         params["row_delta_vs"] = serde_json::json!(
             spec.rows.iter().map(|r| r.delta_vs.clone()).collect::<Vec<_>>()

@@ -54,13 +54,19 @@ pub fn pool(results: &[EvalResult]) -> Result<PooledCell, String> {
     let mut outcomes = Vec::new();
     let mut trial_seeds = Vec::new();
     let mut replicate_rates = Vec::new();
+    // Counts come from the per-trial log, not from the result's summary fields.
     for result in results {
         if result.log.is_empty() {
             return Err(format!("the `{}` result has no trials", result.method));
         }
-        succ += result.successes;
+        let successes = result
+            .log
+            .iter()
+            .filter(|t| t.outcome == TrialOutcome::Success)
+            .count();
+        succ += successes;
         n += result.log.len();
-        replicate_rates.push(100.0 * result.success_rate);
+        replicate_rates.push(100.0 * successes as f64 / result.log.len() as f64);
         approaches.extend(result.log.iter().filter_map(|t| t.closest_approach_m));
         for trial in &result.log {
             if trial.outcome != TrialOutcome::Success {
@@ -139,8 +145,20 @@ impl TypedOp for ReduceSuccess {
 
     fn run(params: &ReduceSuccessParams, context: &mut RunContext<'_>) -> Result<(), OpError> {
         let mut results = Vec::new();
+        let mut digests = Vec::new();
         for i in 0..params.replicates.len() {
             let name = format!("r{i}");
+            let digest = context.input_digest(&name)?;
+            if let Some(first) = digests.iter().position(|d| *d == digest) {
+                return Err(OpError::new(format!(
+                    "replicates {} and {} gave the same trials ({:?} and {:?}): the replicate \
+                     parameter does not reach this cell's node, so pooling would count its \
+                     trials twice",
+                    first, i, params.replicates[first], params.replicates[i]
+                ))
+                .with_hint("drop `replicates` for this table or row, or make the node depend on the parameter"));
+            }
+            digests.push(digest);
             let result: EvalResult = context.input_json(&name).map_err(|e| {
                 OpError::new(format!("input `{name}` is not an evaluation's trial log: {e}"))
                     .with_hint("make the table's `cell` an `eval.closed_loop` node's `trials`")

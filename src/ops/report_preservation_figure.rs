@@ -65,10 +65,7 @@ impl TypedOp for PreservationFigure {
             })?;
             cells.push(cell);
         }
-        let bar = |value, error| Bar {
-            value,
-            error: Some(error),
-        };
+        let bar = Bar::symmetric;
         let groups = |bars: &dyn Fn(&GapCell) -> Vec<Bar>| -> Vec<BarGroup> {
             INPUTS
                 .iter()

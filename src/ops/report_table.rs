@@ -4,7 +4,8 @@
 
 use crate::engine::op::{OpError, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
-use crate::report::table::{RowData, TableData, TableFormat, render};
+use crate::report::figure::{render_raster, render_svg};
+use crate::report::table::{RowData, TableData, TableFigure, TableFormat, figure_of, render};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -27,6 +28,9 @@ pub struct ReportTableParams {
     /// Per row, its own reference row for the delta (a row's `delta_vs`); empty for none.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub row_delta_vs: Vec<Option<String>>,
+    /// Also draw the table as a bar chart (outputs `png` and `svg`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub figure: Option<TableFigure>,
 }
 
 /// The input name of a cell.
@@ -46,15 +50,16 @@ impl TypedOp for ReportTable {
         crate::code_fingerprint!()
     }
 
-    fn signature(_params: &ReportTableParams) -> Signature {
+    fn signature(params: &ReportTableParams) -> Signature {
+        let mut outputs = vec!["markdown", "csv", "latex", "json"];
+        if params.figure.is_some() {
+            outputs.extend(["png", "svg"]);
+        }
         Signature {
             required: Vec::new(),
             optional: Vec::new(),
             any_inputs: true,
-            outputs: ["markdown", "csv", "latex", "json"]
-                .iter()
-                .map(|s| s.to_string())
-                .collect(),
+            outputs: outputs.iter().map(|s| s.to_string()).collect(),
         }
     }
 
@@ -89,6 +94,16 @@ impl TypedOp for ReportTable {
         context.put_output_bytes("csv", rendered.csv.as_bytes())?;
         context.put_output_bytes("latex", rendered.latex.as_bytes())?;
         context.put_output_json("json", &rendered.json)?;
+        if let Some(figure) = &params.figure {
+            let figure = figure_of(&table, figure).map_err(OpError::new)?;
+            let svg = render_svg(&figure).map_err(|e| OpError::new(e.to_string()))?;
+            let png = render_raster(&figure)
+                .map_err(|e| OpError::new(e.to_string()))?
+                .to_png()
+                .map_err(|e| OpError::new(format!("cannot encode the figure: {e}")))?;
+            context.put_output_bytes("png", &png)?;
+            context.put_output_bytes("svg", svg.as_bytes())?;
+        }
         Ok(())
     }
 }

@@ -48,6 +48,10 @@ pub struct TableFile {
     /// How cells, means and deltas are written.
     #[serde(default)]
     pub format: CellFormat,
+    /// Also draw the table as a bar chart (the `report.table` node then writes `png` and
+    /// `svg`): one group per column, one bar per row, whiskers from `ci_low` to `ci_high`.
+    #[serde(default)]
+    pub figure: Option<crate::report::table::TableFigure>,
     /// The rows, in order.
     pub row: Vec<RowFile>,
 }

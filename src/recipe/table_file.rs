@@ -30,6 +30,8 @@ pub struct TableSpec {
     pub rows: Vec<RowSpec>,
     /// The op that combines each cell's replicates, when the table has `replicates`.
     pub reduce: Option<String>,
+    /// The bar chart of the table, if it has one.
+    pub figure: Option<crate::report::table::TableFigure>,
 }
 
 /// A row: its label and one cell per column.
@@ -384,6 +386,7 @@ pub fn load_table(
         format: typed.format,
         rows,
         reduce: typed.reduce,
+        figure: typed.figure,
     })
 }
 

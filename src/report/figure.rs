@@ -39,11 +39,27 @@ pub struct BarGroup {
     pub bars: Vec<Bar>,
 }
 
-/// A bar's height and the half-length of its whisker (e.g. a standard deviation).
+/// A bar's height and its whisker: from `low` to `high` in the bar's units (a standard
+/// deviation either side, or an asymmetric interval such as Wilson's).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Bar {
     pub value: f64,
-    pub error: Option<f64>,
+    pub whisker: Option<(f64, f64)>,
+}
+
+impl Bar {
+    /// A bar with a whisker of `error` either side.
+    pub fn symmetric(value: f64, error: f64) -> Self {
+        Self {
+            value,
+            whisker: Some((value - error, value + error)),
+        }
+    }
+
+    /// The whisker's ends, or the bar's value for both.
+    fn extent(&self) -> (f64, f64) {
+        self.whisker.unwrap_or((self.value, self.value))
+    }
 }
 
 /// Why a figure cannot be drawn.
@@ -152,10 +168,11 @@ fn check(figure: &Figure) -> Result<(), FigureError> {
                 )));
             }
             for bar in &group.bars {
-                if !bar.value.is_finite() || bar.error.is_some_and(|e| !e.is_finite() || e < 0.0) {
+                let (low, high) = bar.extent();
+                if !bar.value.is_finite() || !low.is_finite() || !high.is_finite() || low > high {
                     return Err(FigureError(format!(
-                        "panel `{}`, group `{}`: a bar is not a finite number (value {}, error {:?})",
-                        panel.title, group.label, bar.value, bar.error
+                        "panel `{}`, group `{}`: a bar is not a finite number (value {}, whisker {:?})",
+                        panel.title, group.label, bar.value, bar.whisker
                     )));
                 }
             }
@@ -194,9 +211,9 @@ fn layout_panel(panel: &BarChart, left: f64, shapes: &mut Vec<Shape>) {
     let bars = panel.groups.iter().flat_map(|g| g.bars.iter());
     let (mut low, mut high) = (0.0f64, 0.0f64);
     for bar in bars {
-        let e = bar.error.unwrap_or(0.0);
-        low = low.min(bar.value - e);
-        high = high.max(bar.value + e);
+        let (bottom, top) = bar.extent();
+        low = low.min(bottom.min(bar.value));
+        high = high.max(top.max(bar.value));
     }
     if high - low <= 0.0 {
         high = 1.0;
@@ -263,8 +280,8 @@ fn layout_panel(panel: &BarChart, left: f64, shapes: &mut Vec<Shape>) {
                 rgb: panel.series[s].rgb,
             });
             let centre = x + bar_width / 2.0;
-            if let Some(e) = bar.error {
-                let (top, bottom) = (y_of(bar.value + e), y_of(bar.value - e));
+            if let Some((whisker_low, whisker_high)) = bar.whisker {
+                let (top, bottom) = (y_of(whisker_high), y_of(whisker_low));
                 shapes.push(Shape::Line {
                     x1: centre,
                     y1: top,
@@ -283,9 +300,9 @@ fn layout_panel(panel: &BarChart, left: f64, shapes: &mut Vec<Shape>) {
                 }
             }
             let label_y = if bar.value >= 0.0 {
-                y_of(bar.value + bar.error.unwrap_or(0.0)) - 4.0
+                y_of(bar.extent().1.max(bar.value)) - 4.0
             } else {
-                y_of(bar.value - bar.error.unwrap_or(0.0)) + 12.0
+                y_of(bar.extent().0.min(bar.value)) + 12.0
             };
             shapes.push(Shape::Text {
                 x: centre,
@@ -492,13 +509,10 @@ mod tests {
                     BarGroup {
                         label: "waypoints".into(),
                         bars: vec![
-                            Bar {
-                                value: 0.5,
-                                error: Some(0.1),
-                            },
+                            Bar::symmetric(0.5, 0.1),
                             Bar {
                                 value: 1.0,
-                                error: None,
+                                whisker: None,
                             },
                         ],
                     },
@@ -507,11 +521,11 @@ mod tests {
                         bars: vec![
                             Bar {
                                 value: -0.25,
-                                error: None,
+                                whisker: None,
                             },
                             Bar {
                                 value: 0.0,
-                                error: None,
+                                whisker: None,
                             },
                         ],
                     },

@@ -5,8 +5,94 @@
 //! have its own template (columns of different measurements); a `null` cell (a row without
 //! the measurement) or a template field whose value is `null` is written as [`MISSING`].
 
+use super::figure::{Bar, BarChart, BarGroup, Figure, Series};
 use super::statistics::{Bootstrap, CellOutcomes, Interval, bootstrap_mean};
 use serde::{Deserialize, Serialize};
+
+/// A table drawn as a bar chart: one group of bars per column, one bar (series) per row, the
+/// height the format's summary field (e.g. `rate`) and the whisker `ci_low`–`ci_high` where
+/// the cell has them.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TableFigure {
+    /// The y axis label, e.g. "success rate (%)".
+    pub y_label: String,
+    /// The x axis label under the groups, e.g. "actions per query".
+    #[serde(default)]
+    pub x_label: Option<String>,
+}
+
+/// The tab10 palette's first colours (matplotlib), one per row.
+const SERIES_RGB: [[u8; 3]; 6] = [
+    [31, 119, 180],
+    [255, 127, 14],
+    [44, 160, 44],
+    [214, 39, 40],
+    [148, 103, 189],
+    [140, 86, 75],
+];
+
+/// The bar chart of a table (see [`TableFigure`]).
+pub fn figure_of(table: &TableData, figure: &TableFigure) -> Result<Figure, String> {
+    if table.rows.len() > SERIES_RGB.len() {
+        return Err(format!(
+            "a table figure draws at most {} rows, this table has {}",
+            SERIES_RGB.len(),
+            table.rows.len()
+        ));
+    }
+    let name = summary_field(table).ok_or("the table's cells have no field to draw")?;
+    let series = table
+        .rows
+        .iter()
+        .zip(SERIES_RGB)
+        .map(|(row, rgb)| Series {
+            label: row.label.clone(),
+            rgb,
+        })
+        .collect();
+    let mut groups = Vec::new();
+    for (c, label) in table.column_labels.iter().enumerate() {
+        let mut bars = Vec::new();
+        for row in &table.rows {
+            let cell = &row.cells[c];
+            let value = field(cell, &name)
+                .and_then(serde_json::Value::as_f64)
+                .ok_or_else(|| format!("row `{}`: a cell has no number `{name}`", row.label))?;
+            let low = field(cell, "ci_low").and_then(serde_json::Value::as_f64);
+            let high = field(cell, "ci_high").and_then(serde_json::Value::as_f64);
+            bars.push(Bar {
+                value,
+                whisker: low.zip(high),
+            });
+        }
+        groups.push(BarGroup {
+            label: label.clone(),
+            bars,
+        });
+    }
+    Ok(Figure {
+        title: table.title.clone(),
+        panels: vec![BarChart {
+            title: figure.x_label.clone().unwrap_or_default(),
+            y_label: figure.y_label.clone(),
+            series,
+            groups,
+        }],
+    })
+}
+
+/// The field of the mean, the delta and a figure's bars: `format.field`, else the template's
+/// last field.
+fn summary_field(table: &TableData) -> Option<String> {
+    let template = table.format.value.clone().unwrap_or_else(|| "{value}".into());
+    table.format.field.clone().or_else(|| {
+        parse_template(&template).ok()?.iter().rev().find_map(|p| match p {
+            Piece::Field { name, .. } => Some(name.clone()),
+            Piece::Text(_) => None,
+        })
+    })
+}
 
 /// How a missing value is written (Markdown, CSV, JSON text; LaTeX `---`).
 pub const MISSING: &str = "—";
