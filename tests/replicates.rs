@@ -140,3 +140,33 @@ fn a_row_may_name_its_own_reference() {
         project.snapshot(&["plan", "tables/pooled.toml"])
     );
 }
+
+/// Regression: with replicates a cell is filled by a reduce node, whose id never equals the
+/// swapped recipe's cell node; `diff` compared the two and named every cell as moving.
+#[test]
+fn diff_names_only_the_replicated_cells_that_move() {
+    let project = trials_project();
+    project.write(
+        "recipes/trials_bonus.toml",
+        "extends = [\"trials.toml\"]\n[params]\nbonus = 1\n",
+    );
+    let output = project.run(&[
+        "diff",
+        "--json",
+        "recipes/trials.toml",
+        "recipes/trials_bonus.toml",
+    ]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let value: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    // Row `better` sets its own bonus, so only the two cells of row `base` move.
+    let moved: Vec<(String, String)> = value["cells"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| (c["row"].as_str().unwrap().into(), c["column"].as_str().unwrap().into()))
+        .collect();
+    assert_eq!(
+        moved,
+        [("base".into(), "one".into()), ("base".into(), "two".into())]
+    );
+}

@@ -206,8 +206,17 @@ fn moved_cells(
                     continue;
                 };
                 let new_id = nodes.get(&cell.node).map(|&i| builder.graph.nodes[i].id);
-                let old_id = target.graph.nodes[*old_index].id;
-                if new_id != Some(old_id) {
+                // A table with replicates fills the cell by a reduce node; its first replicate's
+                // node is what the swapped recipe (built with that replicate's overrides) makes.
+                let old_node = &target.graph.nodes[*old_index];
+                let old_id = match &spec.reduce {
+                    Some(_) => old_node
+                        .inputs
+                        .get("r0")
+                        .map(|(index, _)| target.graph.nodes[*index].id),
+                    None => Some(old_node.id),
+                };
+                if new_id != old_id {
                     moved.push(MovedCell {
                         table: crate::recipe::sources::display_path(&table),
                         row: row.label.clone(),
