@@ -68,7 +68,10 @@ fn replicates_are_pooled_with_intervals_and_a_paired_delta() {
     assert_eq!(reduces, 4, "one reduce node per cell");
     let better = &report["table"]["rows"][1];
     assert_eq!(better["cells"][0]["n"], 16);
-    assert_eq!(better["cells"][0]["replicate_rates"], serde_json::json!([50.0, 62.5]));
+    assert_eq!(
+        better["cells"][0]["replicate_rates"],
+        serde_json::json!([50.0, 62.5])
+    );
     assert_eq!(better["delta_excludes_zero"], true);
 }
 
@@ -83,7 +86,11 @@ fn a_scale_override_changes_the_replicates() {
         "scale.seeds=[0, 1, 2]",
         "tables/pooled.toml",
     ]);
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
     let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     assert_eq!(report["table"]["rows"][0]["cells"][0]["n"], 24);
 }
@@ -124,7 +131,11 @@ fn a_row_may_name_its_own_reference() {
         ),
     );
     let output = project.run(&["--quiet", "run", "--json", "tables/pooled.toml"]);
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
     let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     let best = &report["table"]["rows"][2];
     assert_eq!(best["delta_vs"], "better");
@@ -156,14 +167,23 @@ fn diff_names_only_the_replicated_cells_that_move() {
         "recipes/trials.toml",
         "recipes/trials_bonus.toml",
     ]);
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
     let value: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     // Row `better` sets its own bonus, so only the two cells of row `base` move.
     let moved: Vec<(String, String)> = value["cells"]
         .as_array()
         .unwrap()
         .iter()
-        .map(|c| (c["row"].as_str().unwrap().into(), c["column"].as_str().unwrap().into()))
+        .map(|c| {
+            (
+                c["row"].as_str().unwrap().into(),
+                c["column"].as_str().unwrap().into(),
+            )
+        })
         .collect();
     assert_eq!(
         moved,

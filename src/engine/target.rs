@@ -132,9 +132,7 @@ fn load_inner(
                             &sources_of_cell,
                             &context,
                         )
-                        .map_err(|message| {
-                            Diagnostic::new(format!("{table_name}: {message}"))
-                        })?;
+                        .map_err(|message| Diagnostic::new(format!("{table_name}: {message}")))?;
                         row_cells.push(Some((index, "cell".to_string())));
                     }
                     None => row_cells.push(Some(sources_of_cell[0].clone())),
@@ -208,7 +206,12 @@ fn add_reduce_node(
             &serde_json::json!({ "replicates": replicates }),
             &Default::default(),
         )
-        .map_err(|e| format!("`reduce = \"{reduce}\"` cannot combine replicates: {}", e.message))?;
+        .map_err(|e| {
+            format!(
+                "`reduce = \"{reduce}\"` cannot combine replicates: {}",
+                e.message
+            )
+        })?;
     if !prepared.signature.outputs.iter().any(|o| o == "cell") {
         return Err(format!(
             "`reduce = \"{reduce}\"` has no output `cell`; a reduce op writes the table cell"
@@ -269,7 +272,10 @@ fn add_report_node(
     }
     if spec.rows.iter().any(|r| r.delta_vs.is_some()) {
         params["row_delta_vs"] = serde_json::json!(
-            spec.rows.iter().map(|r| r.delta_vs.clone()).collect::<Vec<_>>()
+            spec.rows
+                .iter()
+                .map(|r| r.delta_vs.clone())
+                .collect::<Vec<_>>()
         );
     }
     let prepared = op

@@ -160,8 +160,10 @@ impl TypedOp for ReduceSuccess {
             }
             digests.push(digest);
             let result: EvalResult = context.input_json(&name).map_err(|e| {
-                OpError::new(format!("input `{name}` is not an evaluation's trial log: {e}"))
-                    .with_hint("make the table's `cell` an `eval.closed_loop` node's `trials`")
+                OpError::new(format!(
+                    "input `{name}` is not an evaluation's trial log: {e}"
+                ))
+                .with_hint("make the table's `cell` an `eval.closed_loop` node's `trials`")
             })?;
             results.push(result);
         }
@@ -208,7 +210,10 @@ mod tests {
         assert_eq!((cell.succ, cell.n, cell.rate), (4, 8, 50.0));
         assert_eq!(cell.replicate_rates, vec![50.0, 50.0]);
         assert_eq!(cell.outcomes, vec![vec![1, 0, 1, 0], vec![1, 1, 0, 0]]);
-        assert_eq!(cell.trial_seeds[1], vec![Some(100), Some(101), Some(102), Some(103)]);
+        assert_eq!(
+            cell.trial_seeds[1],
+            vec![Some(100), Some(101), Some(102), Some(103)]
+        );
         assert_eq!(
             cell.failures,
             BTreeMap::from([

@@ -454,9 +454,11 @@ fn replicate_combinations(
                                 entry.item.span,
                                 format!("the scale profile `{scale}` has no value `{name}`"),
                             )
-                            .with_optional_hint(scale_table.as_ref().and_then(|t| {
-                                did_you_mean(name, t.keys())
-                            })));
+                            .with_optional_hint(
+                                scale_table
+                                    .as_ref()
+                                    .and_then(|t| did_you_mean(name, t.keys())),
+                            ));
                         };
                         found.item.clone()
                     }

@@ -103,9 +103,10 @@ fn check_shape(
 }
 
 fn rate(cell: &CellOutcomes) -> f64 {
-    let (hits, count) = cell.iter().flatten().fold((0usize, 0usize), |(h, n), &o| {
-        (h + usize::from(o), n + 1)
-    });
+    let (hits, count) = cell
+        .iter()
+        .flatten()
+        .fold((0usize, 0usize), |(h, n), &o| (h + usize::from(o), n + 1));
     100.0 * hits as f64 / count as f64
 }
 
@@ -210,7 +211,13 @@ mod tests {
         let row = vec![cell(&[40, 45], 100), cell(&[10, 20], 100)];
         let (delta, interval) = bootstrap_mean(&row, Some(&row), BOOTSTRAP).unwrap();
         assert_eq!(delta, 0.0);
-        assert_eq!(interval, Interval { low: 0.0, high: 0.0 });
+        assert_eq!(
+            interval,
+            Interval {
+                low: 0.0,
+                high: 0.0
+            }
+        );
     }
 
     #[test]
@@ -232,7 +239,10 @@ mod tests {
         assert!((mean - 55.0).abs() < 1e-9);
         assert!(interval.low < 55.0 && interval.high > 55.0);
         assert_eq!(bootstrap_mean(&row, None, BOOTSTRAP).unwrap().1, interval);
-        let other_seed = Bootstrap { seed: 1, ..BOOTSTRAP };
+        let other_seed = Bootstrap {
+            seed: 1,
+            ..BOOTSTRAP
+        };
         assert_ne!(bootstrap_mean(&row, None, other_seed).unwrap().1, interval);
     }
 

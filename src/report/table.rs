@@ -85,12 +85,20 @@ pub fn figure_of(table: &TableData, figure: &TableFigure) -> Result<Figure, Stri
 /// The field of the mean, the delta and a figure's bars: `format.field`, else the template's
 /// last field.
 fn summary_field(table: &TableData) -> Option<String> {
-    let template = table.format.value.clone().unwrap_or_else(|| "{value}".into());
+    let template = table
+        .format
+        .value
+        .clone()
+        .unwrap_or_else(|| "{value}".into());
     table.format.field.clone().or_else(|| {
-        parse_template(&template).ok()?.iter().rev().find_map(|p| match p {
-            Piece::Field { name, .. } => Some(name.clone()),
-            Piece::Text(_) => None,
-        })
+        parse_template(&template)
+            .ok()?
+            .iter()
+            .rev()
+            .find_map(|p| match p {
+                Piece::Field { name, .. } => Some(name.clone()),
+                Piece::Text(_) => None,
+            })
     })
 }
 
@@ -306,11 +314,12 @@ fn outcomes_of(
 
 /// (mean, its interval, delta, its interval) per row, from the per-trial outcomes.
 #[allow(clippy::type_complexity)]
-fn row_intervals(
-    table: &TableData,
-) -> Result<Vec<(Interval, Option<(f64, Interval)>)>, String> {
+fn row_intervals(table: &TableData) -> Result<Vec<(Interval, Option<(f64, Interval)>)>, String> {
     let bootstrap = Bootstrap {
-        resamples: table.format.bootstrap_resamples.unwrap_or(BOOTSTRAP_RESAMPLES),
+        resamples: table
+            .format
+            .bootstrap_resamples
+            .unwrap_or(BOOTSTRAP_RESAMPLES),
         seed: table.format.bootstrap_seed.unwrap_or(0),
     };
     let columns = table.column_labels.len();
@@ -326,18 +335,20 @@ fn row_intervals(
     let mut out = Vec::new();
     for (r, row) in table.rows.iter().enumerate() {
         let cells: Vec<CellOutcomes> = outcomes[r].iter().map(|(o, _)| o.clone()).collect();
-        let (_, mean_interval) =
-            bootstrap_mean(&cells, None, bootstrap).map_err(|e| format!("row `{}`: {e}", row.label))?;
+        let (_, mean_interval) = bootstrap_mean(&cells, None, bootstrap)
+            .map_err(|e| format!("row `{}`: {e}", row.label))?;
         let delta = match references[r] {
             Some(reference) => {
-                for c in 0..columns {
-                    if outcomes[r][c].1 != outcomes[reference][c].1 {
-                        return Err(format!(
-                            "row `{}`, column `{}`: its trials start from other initial states \
-                             than the `{}` row's, so they cannot be paired",
-                            row.label, table.column_labels[c], table.rows[reference].label
-                        ));
-                    }
+                let unpaired = outcomes[r]
+                    .iter()
+                    .zip(&outcomes[reference])
+                    .position(|((_, seeds), (_, reference_seeds))| seeds != reference_seeds);
+                if let Some(c) = unpaired {
+                    return Err(format!(
+                        "row `{}`, column `{}`: its trials start from other initial states \
+                         than the `{}` row's, so they cannot be paired",
+                        row.label, table.column_labels[c], table.rows[reference].label
+                    ));
                 }
                 let reference_cells: Vec<CellOutcomes> =
                     outcomes[reference].iter().map(|(o, _)| o.clone()).collect();

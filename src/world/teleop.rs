@@ -227,15 +227,17 @@ mod tests {
                         _ => {}
                     }
                 }
-                assert!(start.is_none(), "{}: never released", episode.meta.episode_id);
+                assert!(
+                    start.is_none(),
+                    "{}: never released",
+                    episode.meta.episode_id
+                );
                 let misses = stretches.iter().filter(|(_, width)| *width < 0.002).count();
                 let grasps = stretches.len() - misses;
                 assert_eq!(
-                    grasps,
-                    1,
+                    grasps, 1,
                     "{}: {} closes on the object; stretches (start step, width at the open) {stretches:?}",
-                    episode.meta.episode_id,
-                    grasps
+                    episode.meta.episode_id, grasps
                 );
                 without_miss += usize::from(misses == 0);
             }
