@@ -94,7 +94,7 @@ impl Lock {
             .sort_by(|a, b| (&a.table, &a.row, &a.column).cmp(&(&b.table, &b.row, &b.column)));
         let body = toml::to_string(&sorted).map_err(|e| e.to_string())?;
         let text = format!(
-            "# Pinned table cells at the `{}` scale; CI rebuilds them from an empty store.\n# Regenerate with `gra-repro verify --update-lock --scale {} tables/*.toml`.\n{body}",
+            "# Pinned table cells at the `{}` scale; CI rebuilds them from an empty store.\n# Regenerate with `gra-repro verify --update-lock --scale {} tables/*.toml figures/*.toml`.\n{body}",
             self.scale, self.scale
         );
         let tmp = path.with_extension("toml.tmp");
