@@ -7,7 +7,7 @@
 //! content digests and is only known once the inputs are built.
 
 use super::canonical::canonical_json;
-use super::op::{Determinism, PrepareContext};
+use super::op::{Determinism, Op, PrepareContext, Prepared};
 use super::registry::Registry;
 use crate::recipe::recipe_file::RecipeSpec;
 use crate::recipe::sources::Sources;
@@ -40,6 +40,29 @@ pub struct GraphNode {
 }
 
 impl GraphNode {
+    /// A node of `op` as `prepare` made it, with its inputs and its first label; the id is
+    /// set when the graph inserts it.
+    pub fn new(
+        op: &dyn Op,
+        prepared: Prepared,
+        inputs: BTreeMap<String, (usize, String)>,
+        label: String,
+    ) -> Self {
+        Self {
+            id: Digest([0; 32]),
+            op: op.name(),
+            op_version: op.version(),
+            fingerprint: op.fingerprint(),
+            params: prepared.key_params,
+            run_params: prepared.run_params,
+            local: prepared.local,
+            inputs,
+            outputs: prepared.signature.outputs,
+            determinism: prepared.determinism,
+            labels: vec![label],
+        }
+    }
+
     /// The first label: the name to show.
     pub fn label(&self) -> &str {
         &self.labels[0]
@@ -233,19 +256,12 @@ impl<'a> GraphBuilder<'a> {
                 }
                 inputs.insert(input.clone(), (producer, reference.output.clone()));
             }
-            let index = self.graph.insert(GraphNode {
-                id: Digest([0; 32]),
-                op: op.name(),
-                op_version: op.version(),
-                fingerprint: op.fingerprint(),
-                params: prepared.key_params,
-                run_params: prepared.run_params,
-                local: prepared.local,
+            let index = self.graph.insert(GraphNode::new(
+                op,
+                prepared,
                 inputs,
-                outputs: prepared.signature.outputs,
-                determinism: prepared.determinism,
-                labels: vec![format!("{context} › {name}")],
-            });
+                format!("{context} › {name}"),
+            ));
             indices.insert(name, index);
         }
         Ok(indices)

@@ -9,7 +9,6 @@ use crate::recipe::recipe_file::{LoadOptions, load_recipe};
 use crate::recipe::sources::display_path;
 use crate::recipe::table_file::{TableSpec, is_table_file, load_table};
 use crate::recipe::{Diagnostic, Sources};
-use crate::store::Digest;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -222,19 +221,12 @@ fn add_reduce_node(
         .enumerate()
         .map(|(i, (index, output))| (format!("r{i}"), (*index, output.clone())))
         .collect();
-    Ok(graph.insert(GraphNode {
-        id: Digest([0; 32]),
-        op: op.name(),
-        op_version: op.version(),
-        fingerprint: op.fingerprint(),
-        params: prepared.key_params,
-        run_params: prepared.run_params,
-        local: prepared.local,
+    Ok(graph.insert(GraphNode::new(
+        op,
+        prepared,
         inputs,
-        outputs: prepared.signature.outputs,
-        determinism: prepared.determinism,
-        labels: vec![format!("{context} › reduce")],
-    }))
+        format!("{context} › reduce"),
+    )))
 }
 
 fn add_report_node(
@@ -289,17 +281,10 @@ fn add_report_node(
             }
         }
     }
-    graph.insert(GraphNode {
-        id: Digest([0; 32]),
-        op: op.name(),
-        op_version: op.version(),
-        fingerprint: op.fingerprint(),
-        params: prepared.key_params,
-        run_params: prepared.run_params,
-        local: prepared.local,
+    graph.insert(GraphNode::new(
+        op,
+        prepared,
         inputs,
-        outputs: prepared.signature.outputs,
-        determinism: prepared.determinism,
-        labels: vec![format!("{table_name} › table")],
-    })
+        format!("{table_name} › table"),
+    ))
 }

@@ -344,15 +344,7 @@ pub fn load_table(
             .get_path(&["format".to_string(), "delta_vs".to_string()])
             .map(|e| e.item.span)
             .expect("present");
-        return Err(Diagnostic::at(
-            sources,
-            span,
-            format!("`delta_vs` names `{reference}`, which is no row's label"),
-        )
-        .with_optional_hint(did_you_mean(
-            reference,
-            rows.iter().map(|r| r.label.as_str()),
-        )));
+        return Err(unknown_row(sources, span, reference, &rows));
     }
     for (row_index, row) in rows.iter().enumerate() {
         let Some(reference) = &row.delta_vs else {
@@ -363,15 +355,7 @@ pub fn load_table(
             let span = row_table
                 .and_then(|t| t.get("delta_vs"))
                 .map_or(row.label_span, |e| e.item.span);
-            return Err(Diagnostic::at(
-                sources,
-                span,
-                format!("`delta_vs` names `{reference}`, which is no row's label"),
-            )
-            .with_optional_hint(did_you_mean(
-                reference,
-                rows.iter().map(|r| r.label.as_str()),
-            )));
+            return Err(unknown_row(sources, span, reference, &rows));
         }
     }
     Ok(TableSpec {
@@ -388,6 +372,19 @@ pub fn load_table(
         reduce: typed.reduce,
         figure: typed.figure,
     })
+}
+
+/// A `delta_vs` (the table's or a row's) that names no row.
+fn unknown_row(sources: &Sources, span: Span, reference: &str, rows: &[RowSpec]) -> Diagnostic {
+    Diagnostic::at(
+        sources,
+        span,
+        format!("`delta_vs` names `{reference}`, which is no row's label"),
+    )
+    .with_optional_hint(did_you_mean(
+        reference,
+        rows.iter().map(|r| r.label.as_str()),
+    ))
 }
 
 /// Every combination of the table's replicate values, parameters in name order (one empty
