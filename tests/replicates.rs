@@ -48,6 +48,17 @@ fn trials_project() -> Project {
     project
 }
 
+/// `gra-repro ARGS` in the project, which must succeed; its stdout as JSON.
+fn json_of(project: &Project, args: &[&str]) -> serde_json::Value {
+    let output = project.run(args);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    serde_json::from_slice(&output.stdout).expect("JSON on stdout")
+}
+
 #[test]
 fn replicates_are_pooled_with_intervals_and_a_paired_delta() {
     let project = trials_project();
@@ -56,8 +67,10 @@ fn replicates_are_pooled_with_intervals_and_a_paired_delta() {
         project.snapshot(&["run", "tables/pooled.toml"])
     );
     // A second run is cached, every replicate and reduce node included.
-    let output = project.run(&["--quiet", "run", "--json", "tables/pooled.toml"]);
-    let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let report = json_of(
+        &project,
+        &["--quiet", "run", "--json", "tables/pooled.toml"],
+    );
     assert_eq!(report["executed"], 0);
     let reduces = report["nodes"]
         .as_array()
@@ -78,20 +91,17 @@ fn replicates_are_pooled_with_intervals_and_a_paired_delta() {
 #[test]
 fn a_scale_override_changes_the_replicates() {
     let project = trials_project();
-    let output = project.run(&[
-        "--quiet",
-        "run",
-        "--json",
-        "--set",
-        "scale.seeds=[0, 1, 2]",
-        "tables/pooled.toml",
-    ]);
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
+    let report = json_of(
+        &project,
+        &[
+            "--quiet",
+            "run",
+            "--json",
+            "--set",
+            "scale.seeds=[0, 1, 2]",
+            "tables/pooled.toml",
+        ],
     );
-    let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     assert_eq!(report["table"]["rows"][0]["cells"][0]["n"], 24);
 }
 
@@ -130,13 +140,10 @@ fn a_row_may_name_its_own_reference() {
             "{TRIALS_TABLE}\n[[row]]\nlabel = \"best\"\nrecipe = \"../recipes/trials.toml\"\nset = {{ bonus = 4 }}\ndelta_vs = \"better\"\n"
         ),
     );
-    let output = project.run(&["--quiet", "run", "--json", "tables/pooled.toml"]);
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
+    let report = json_of(
+        &project,
+        &["--quiet", "run", "--json", "tables/pooled.toml"],
     );
-    let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     let best = &report["table"]["rows"][2];
     assert_eq!(best["delta_vs"], "better");
     assert_eq!(best["delta"], 12.5);
@@ -161,18 +168,15 @@ fn diff_names_only_the_replicated_cells_that_move() {
         "recipes/trials_bonus.toml",
         "extends = [\"trials.toml\"]\n[params]\nbonus = 1\n",
     );
-    let output = project.run(&[
-        "diff",
-        "--json",
-        "recipes/trials.toml",
-        "recipes/trials_bonus.toml",
-    ]);
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
+    let value = json_of(
+        &project,
+        &[
+            "diff",
+            "--json",
+            "recipes/trials.toml",
+            "recipes/trials_bonus.toml",
+        ],
     );
-    let value: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     // Row `better` sets its own bonus, so only the two cells of row `base` move.
     let moved: Vec<(String, String)> = value["cells"]
         .as_array()
