@@ -181,7 +181,7 @@ fn moved_cells(
             continue;
         };
         for (r, row) in spec.rows.iter().enumerate() {
-            let recipe_path = &row.cells[0].recipe.path;
+            let recipe_path = &row.cells[0].first().recipe.path;
             if std::fs::canonicalize(recipe_path).ok() != a_canonical {
                 continue;
             }
@@ -194,7 +194,7 @@ fn moved_cells(
                     None,
                     &crate::recipe::recipe_file::LoadOptions {
                         scale: Some(spec.scale.clone()),
-                        overrides: cell.overrides.clone(),
+                        overrides: cell.first().overrides.clone(),
                     },
                 );
                 let Ok(swapped) = swapped else { continue };

@@ -249,7 +249,7 @@ fn add_report_node(
                 .map(move |(c, _)| cell_input(r, c))
         })
         .collect();
-    let params = serde_json::json!({
+    let mut params = serde_json::json!({
         "title": spec.title,
         "description": spec.description,
         "column_labels": spec.column_labels,
@@ -258,7 +258,6 @@ fn add_report_node(
         "column_templates": spec.column_templates,
         "absent": absent,
     });
-    let mut params = params;
     if let Some(figure) = &spec.figure {
         params["figure"] = serde_json::json!(figure);
     }

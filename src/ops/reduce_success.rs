@@ -59,31 +59,27 @@ pub fn pool(results: &[EvalResult]) -> Result<PooledCell, String> {
         if result.log.is_empty() {
             return Err(format!("the `{}` result has no trials", result.method));
         }
-        let successes = result
-            .log
-            .iter()
-            .filter(|t| t.outcome == TrialOutcome::Success)
-            .count();
-        succ += successes;
-        n += result.log.len();
-        replicate_rates.push(100.0 * successes as f64 / result.log.len() as f64);
-        approaches.extend(result.log.iter().filter_map(|t| t.closest_approach_m));
+        let mut replicate_outcomes = Vec::with_capacity(result.log.len());
         for trial in &result.log {
-            if trial.outcome != TrialOutcome::Success {
+            let success = trial.outcome == TrialOutcome::Success;
+            if !success {
                 let name = serde_json::to_value(trial.outcome)
                     .ok()
                     .and_then(|v| v.as_str().map(str::to_string))
                     .unwrap_or_default();
                 *failures.entry(name).or_insert(0) += 1;
             }
+            approaches.extend(trial.closest_approach_m);
+            replicate_outcomes.push(u8::from(success));
         }
-        outcomes.push(
-            result
-                .log
-                .iter()
-                .map(|t| u8::from(t.outcome == TrialOutcome::Success))
-                .collect(),
-        );
+        let successes = replicate_outcomes
+            .iter()
+            .map(|&o| usize::from(o))
+            .sum::<usize>();
+        succ += successes;
+        n += result.log.len();
+        replicate_rates.push(100.0 * successes as f64 / result.log.len() as f64);
+        outcomes.push(replicate_outcomes);
         trial_seeds.push(result.log.iter().map(|t| t.seed).collect());
     }
     let interval = wilson_interval(succ, n).ok_or("no trials to pool")?;

@@ -44,30 +44,35 @@ pub struct RowSpec {
     pub cells: Vec<CellSpec>,
 }
 
-/// A cell: the recipe instantiated for it and the node output that fills it. With
-/// `replicates`, `recipe` and `overrides` are the first replicate's.
+/// A cell: the recipe instances built for it and the node output that fills it.
 #[derive(Clone, Debug)]
 pub struct CellSpec {
-    pub recipe: RecipeSpec,
     /// One instance per combination of the table's replicate values (one, unassigned, in a
-    /// table without replicates).
+    /// table without replicates); never empty.
     pub replicates: Vec<Replicate>,
     pub node: String,
     pub output: String,
     /// Where the cell reference was written (the table's or the row's `cell`).
     pub span: Span,
-    /// The overrides the recipe was instantiated with (row, column, command line).
-    pub overrides: Vec<Override>,
     /// The row lists this column in `absent`: no node fills it, it is written as missing.
     pub absent: bool,
 }
 
-/// One instance of a cell's recipe: the replicate parameters' values and the recipe.
+impl CellSpec {
+    /// The first replicate (the only one in a table without replicates).
+    pub fn first(&self) -> &Replicate {
+        &self.replicates[0]
+    }
+}
+
+/// One instance of a cell's recipe: the replicate parameters' values, the recipe and the
+/// overrides it was instantiated with (row, column, replicate, command line).
 #[derive(Clone, Debug)]
 pub struct Replicate {
     /// Parameter → value, e.g. `{"train_seed": 1}`; empty without replicates.
     pub assignment: serde_json::Map<String, serde_json::Value>,
     pub recipe: RecipeSpec,
+    pub overrides: Vec<Override>,
 }
 
 /// Whether a file is a table (it has `[[row]]`) rather than a recipe.
@@ -290,9 +295,13 @@ pub fn load_table(
                     Some(recipe_span),
                     &options,
                 )?;
-                instances.push((assignment, recipe, overrides));
+                instances.push(Replicate {
+                    assignment,
+                    recipe,
+                    overrides,
+                });
             }
-            let (_, recipe, overrides) = instances[0].clone();
+            let recipe = &instances[0].recipe;
             let (cell_item, node, output) = &column_cells[column];
             let absent = row_file.absent.contains(&column_labels[column]);
             if !absent && !recipe.nodes.contains_key(node) {
@@ -318,15 +327,10 @@ pub fn load_table(
                 return Err(diagnostic);
             }
             cells.push(CellSpec {
-                recipe,
-                replicates: instances
-                    .into_iter()
-                    .map(|(assignment, recipe, _)| Replicate { assignment, recipe })
-                    .collect(),
+                replicates: instances,
                 node: node.clone(),
                 output: output.clone(),
                 span: cell_item.span,
-                overrides,
                 absent,
             });
         }

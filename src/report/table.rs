@@ -41,7 +41,9 @@ pub fn figure_of(table: &TableData, figure: &TableFigure) -> Result<Figure, Stri
             table.rows.len()
         ));
     }
-    let name = summary_field(table).ok_or("the table's cells have no field to draw")?;
+    let template = table.format.value.as_deref().unwrap_or("{value}");
+    let name = summary_field(table, &parse_template(template)?)
+        .ok_or("the table's cells have no field to draw")?;
     let series = table
         .rows
         .iter()
@@ -82,23 +84,14 @@ pub fn figure_of(table: &TableData, figure: &TableFigure) -> Result<Figure, Stri
     })
 }
 
-/// The field of the mean, the delta and a figure's bars: `format.field`, else the template's
-/// last field.
-fn summary_field(table: &TableData) -> Option<String> {
-    let template = table
-        .format
-        .value
-        .clone()
-        .unwrap_or_else(|| "{value}".into());
+/// The field of the mean, the delta and a figure's bars: `format.field`, else the last field
+/// of the table's template (`pieces`).
+fn summary_field(table: &TableData, pieces: &[Piece]) -> Option<String> {
     table.format.field.clone().or_else(|| {
-        parse_template(&template)
-            .ok()?
-            .iter()
-            .rev()
-            .find_map(|p| match p {
-                Piece::Field { name, .. } => Some(name.clone()),
-                Piece::Text(_) => None,
-            })
+        pieces.iter().rev().find_map(|p| match p {
+            Piece::Field { name, .. } => Some(name.clone()),
+            Piece::Text(_) => None,
+        })
     })
 }
 
@@ -312,9 +305,12 @@ fn outcomes_of(
     Ok((parsed, field(cell, "trial_seeds")))
 }
 
-/// (mean, its interval, delta, its interval) per row, from the per-trial outcomes.
-#[allow(clippy::type_complexity)]
-fn row_intervals(table: &TableData) -> Result<Vec<(Interval, Option<(f64, Interval)>)>, String> {
+/// Per row, the bootstrap interval of its mean and, where it has a reference row, of its
+/// paired delta, from the cells' per-trial outcomes.
+fn row_intervals(
+    table: &TableData,
+    references: &[Option<usize>],
+) -> Result<Vec<(Interval, Option<Interval>)>, String> {
     let bootstrap = Bootstrap {
         resamples: table
             .format
@@ -323,43 +319,38 @@ fn row_intervals(table: &TableData) -> Result<Vec<(Interval, Option<(f64, Interv
         seed: table.format.bootstrap_seed.unwrap_or(0),
     };
     let columns = table.column_labels.len();
-    let mut outcomes = Vec::new();
+    let mut outcomes: Vec<Vec<CellOutcomes>> = Vec::new();
+    let mut seeds: Vec<Vec<Option<&serde_json::Value>>> = Vec::new();
     for row in &table.rows {
-        outcomes.push(
-            (0..columns)
-                .map(|c| outcomes_of(row, c))
-                .collect::<Result<Vec<_>, _>>()?,
-        );
+        let (row_outcomes, row_seeds) = (0..columns)
+            .map(|c| outcomes_of(row, c))
+            .collect::<Result<Vec<_>, _>>()?
+            .into_iter()
+            .unzip();
+        outcomes.push(row_outcomes);
+        seeds.push(row_seeds);
     }
-    let references = references(table)?;
     let mut out = Vec::new();
     for (r, row) in table.rows.iter().enumerate() {
-        let cells: Vec<CellOutcomes> = outcomes[r].iter().map(|(o, _)| o.clone()).collect();
-        let (_, mean_interval) = bootstrap_mean(&cells, None, bootstrap)
+        let (_, mean_interval) = bootstrap_mean(&outcomes[r], None, bootstrap)
             .map_err(|e| format!("row `{}`: {e}", row.label))?;
-        let delta = match references[r] {
+        let delta_interval = match references[r] {
             Some(reference) => {
-                let unpaired = outcomes[r]
-                    .iter()
-                    .zip(&outcomes[reference])
-                    .position(|((_, seeds), (_, reference_seeds))| seeds != reference_seeds);
-                if let Some(c) = unpaired {
+                if let Some(c) = (0..columns).find(|&c| seeds[r][c] != seeds[reference][c]) {
                     return Err(format!(
                         "row `{}`, column `{}`: its trials start from other initial states \
                          than the `{}` row's, so they cannot be paired",
                         row.label, table.column_labels[c], table.rows[reference].label
                     ));
                 }
-                let reference_cells: Vec<CellOutcomes> =
-                    outcomes[reference].iter().map(|(o, _)| o.clone()).collect();
-                Some(
-                    bootstrap_mean(&cells, Some(&reference_cells), bootstrap)
-                        .map_err(|e| format!("row `{}`: {e}", row.label))?,
-                )
+                let (_, interval) =
+                    bootstrap_mean(&outcomes[r], Some(&outcomes[reference]), bootstrap)
+                        .map_err(|e| format!("row `{}`: {e}", row.label))?;
+                Some(interval)
             }
             None => None,
         };
-        out.push((mean_interval, delta));
+        out.push((mean_interval, delta_interval));
     }
     Ok(out)
 }
@@ -388,12 +379,7 @@ pub fn render(table: &TableData) -> Result<Rendered, String> {
             _ => Ok(pieces.clone()),
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let summary_field = table.format.field.clone().or_else(|| {
-        pieces.iter().rev().find_map(|p| match p {
-            Piece::Field { name, .. } => Some(name.clone()),
-            Piece::Text(_) => None,
-        })
-    });
+    let summary_field = summary_field(table, &pieces);
     let decimals = table.format.decimals.unwrap_or(1);
     let wants_mean = table.format.mean || has_delta(table);
 
@@ -433,7 +419,7 @@ pub fn render(table: &TableData) -> Result<Rendered, String> {
     let references = references(table)?;
 
     let intervals = if table.format.intervals && wants_mean {
-        Some(row_intervals(table)?)
+        Some(row_intervals(table, &references)?)
     } else {
         None
     };
@@ -479,7 +465,7 @@ pub fn render(table: &TableData) -> Result<Rendered, String> {
                 json_row["delta"] = serde_json::json!(delta);
                 json_row["delta_vs"] = serde_json::json!(table.rows[reference].label);
                 match row_interval.and_then(|(_, delta)| delta) {
-                    Some((_, interval)) => {
+                    Some(interval) => {
                         line.push(with_interval(delta, interval, decimals, true));
                         json_row["delta_ci"] = serde_json::json!([interval.low, interval.high]);
                         json_row["delta_excludes_zero"] =
