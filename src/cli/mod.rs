@@ -148,6 +148,26 @@ pub enum Command {
 }
 
 /// Entry point of the binary.
+/// Sizes the numerical kernels' process-wide thread pools to one node's share of the cores
+/// (`--jobs` nodes run at once, each on `threads_per_node` threads), unless the user set them.
+/// candle 0.11 runs every large elementwise op on one process-wide pool of spinning workers
+/// (`CANDLE_NUM_THREADS`, default all cores) whose calls are serialised, and asks gemm for
+/// `RAYON_NUM_THREADS` threads (same default) in every matmul; with two trainings at once on
+/// two cores, each then waits on the other's op and on workers that spin for the core it needs.
+/// The tables do not change (each kernel's result is independent of its thread count). Measured
+/// on the main table at a 1,000-step scale, `--jobs 2`, 2 cores: 169 s with candle's defaults,
+/// 148 s with `CANDLE_NUM_THREADS=1`, 130 s with both at 1 (README.md, "Where the main table's
+/// time goes").
+fn size_kernel_pools(threads: usize) {
+    for name in ["CANDLE_NUM_THREADS", "RAYON_NUM_THREADS"] {
+        if std::env::var_os(name).is_none() {
+            // SAFETY: called at the start of `main`, before this process starts any thread
+            // (the pools read these variables when first used, inside a node).
+            unsafe { std::env::set_var(name, threads.to_string()) };
+        }
+    }
+}
+
 pub fn main() -> ExitCode {
     exit_quietly_on_closed_pipe();
     let cli = match Cli::try_parse() {
@@ -158,6 +178,7 @@ pub fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
+    size_kernel_pools(crate::engine::execute::threads_per_node(cli.jobs));
     let result = match cli.command {
         Command::Run {
             ref file,

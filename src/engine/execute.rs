@@ -118,8 +118,7 @@ pub fn execute(
         .rev()
         .collect();
     let jobs = options.jobs.max(1);
-    let threads_per_node =
-        1.max(std::thread::available_parallelism().map_or(1, |n| n.get()) / jobs);
+    let threads_per_node = threads_per_node(jobs);
 
     std::thread::scope(|scope| {
         let (sender, receiver) = mpsc::channel::<(usize, NodeResult)>();
@@ -204,6 +203,12 @@ pub fn execute(
         }
     });
     Execution { results }
+}
+
+/// The threads one node may use when `jobs` nodes run at once: the machine's cores shared
+/// evenly, at least one.
+pub fn threads_per_node(jobs: usize) -> usize {
+    1.max(std::thread::available_parallelism().map_or(1, |n| n.get()) / jobs.max(1))
 }
 
 fn release(
