@@ -59,6 +59,7 @@ fn cached_run(root: &Path, store: &Store) -> usize {
         &ExecuteOptions {
             jobs: 2,
             display: &display,
+            paranoid: false,
         },
     );
     execution.cached()
@@ -84,6 +85,7 @@ fn bench_cached_run(c: &mut Criterion) {
         &ExecuteOptions {
             jobs: 2,
             display: &display,
+            paranoid: false,
         },
     );
     assert_eq!(built.executed(), 1000);

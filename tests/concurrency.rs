@@ -1,5 +1,6 @@
 //! Two `run`s at once on one store: both succeed with the same table, and no node is
-//! computed twice (each exec node appends one line to a counter file when it really runs).
+//! computed twice (each exec node appends one line to a counter file when it really runs; the
+//! file is outside the nodes' work folders, so they run with `sandbox = "none"`).
 
 use crate::support::Project;
 
@@ -10,7 +11,7 @@ fn two_concurrent_runs_compute_each_node_once() {
     let mut recipe = String::new();
     for i in 0..6 {
         recipe.push_str(&format!(
-            "[node.n{i}]\nop = \"exec\"\nargv = [\"sh\", \"-c\", \"echo n{i} >> \\\"$COUNTER\\\"; sleep 0.1; echo '{{\\\"value\\\": {i}}}' > {{out.result}}\"]\nenv = {{ COUNTER = \"{}\" }}\noutputs = {{ result = \"r.json\" }}\n\n",
+            "[node.n{i}]\nop = \"exec\"\nsandbox = \"none\"\nargv = [\"sh\", \"-c\", \"echo n{i} >> \\\"$COUNTER\\\"; sleep 0.1; echo '{{\\\"value\\\": {i}}}' > {{out.result}}\"]\nenv = {{ COUNTER = \"{}\" }}\noutputs = {{ result = \"r.json\" }}\n\n",
             counter.display()
         ));
     }

@@ -1,6 +1,7 @@
-//! A `run` killed at random points leaves a store in which every object hashes to its name
-//! and every record's outputs exist, and a resumed run finishes with the same table as a run
-//! that was never interrupted.
+//! A `run` killed at random points (60 times: SIGKILL, SIGTERM, SIGINT) leaves a store in which
+//! every object hashes to its name and every record's outputs exist, no program running, and a
+//! resumed run finishes with an empty `tmp/` and the same table as a run that was never
+//! interrupted.
 
 use crate::support::Project;
 use std::time::Duration;
@@ -60,8 +61,10 @@ fn check_store(store: &std::path::Path) {
 fn killed_runs_leave_a_consistent_store_and_resume() {
     let project = crash_project();
     // Deterministic "random" kill points (a small LCG), spread over the run.
+    // Two in three kills are SIGKILL, the others SIGTERM and SIGINT (caught: the handler kills
+    // the exec programs' groups and re-raises).
     let mut state: u64 = 0x9e37_79b9_7f4a_7c15;
-    for _ in 0..6 {
+    for round in 0..60 {
         state = state
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
@@ -73,10 +76,29 @@ fn killed_runs_leave_a_consistent_store_and_resume() {
             .spawn()
             .unwrap();
         std::thread::sleep(Duration::from_millis(delay_ms));
-        let _ = child.kill();
+        let signal = match round % 6 {
+            1 => libc::SIGTERM,
+            4 => libc::SIGINT,
+            _ => libc::SIGKILL,
+        };
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe {
+            libc::kill(child.id() as i32, signal);
+        }
         let _ = child.wait();
         check_store(&project.store());
     }
+    // No program outlives the killed runs (each is at most a fraction of a second of work).
+    std::thread::sleep(Duration::from_millis(500));
+    let marker = project.path().to_string_lossy().to_string();
+    let orphans: Vec<String> = std::fs::read_dir("/proc")
+        .unwrap()
+        .flatten()
+        .filter_map(|e| std::fs::read(e.path().join("cmdline")).ok())
+        .map(|c| String::from_utf8_lossy(&c).replace('\0', " "))
+        .filter(|c| c.contains(&marker))
+        .collect();
+    assert!(orphans.is_empty(), "processes left behind: {orphans:?}");
     let resumed = project.run(&["run", "tables/crash.toml"]);
     assert!(
         resumed.status.success(),
@@ -84,6 +106,15 @@ fn killed_runs_leave_a_consistent_store_and_resume() {
         String::from_utf8_lossy(&resumed.stderr)
     );
     check_store(&project.store());
+    let leftovers: Vec<_> = std::fs::read_dir(project.store().join("v1/tmp"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name())
+        .collect();
+    assert!(
+        leftovers.is_empty(),
+        "tmp/ after the resumed run: {leftovers:?}"
+    );
 
     let clean = crash_project();
     let fresh = clean.run(&["run", "tables/crash.toml"]);

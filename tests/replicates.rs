@@ -48,17 +48,6 @@ fn trials_project() -> Project {
     project
 }
 
-/// `gra-repro ARGS` in the project, which must succeed; its stdout as JSON.
-fn json_of(project: &Project, args: &[&str]) -> serde_json::Value {
-    let output = project.run(args);
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    serde_json::from_slice(&output.stdout).expect("JSON on stdout")
-}
-
 #[test]
 fn replicates_are_pooled_with_intervals_and_a_paired_delta() {
     let project = trials_project();
@@ -67,10 +56,7 @@ fn replicates_are_pooled_with_intervals_and_a_paired_delta() {
         project.snapshot(&["run", "tables/pooled.toml"])
     );
     // A second run is cached, every replicate and reduce node included.
-    let report = json_of(
-        &project,
-        &["--quiet", "run", "--json", "tables/pooled.toml"],
-    );
+    let report = project.json(&["--quiet", "run", "--json", "tables/pooled.toml"]);
     assert_eq!(report["executed"], 0);
     let reduces = report["nodes"]
         .as_array()
@@ -91,17 +77,14 @@ fn replicates_are_pooled_with_intervals_and_a_paired_delta() {
 #[test]
 fn a_scale_override_changes_the_replicates() {
     let project = trials_project();
-    let report = json_of(
-        &project,
-        &[
-            "--quiet",
-            "run",
-            "--json",
-            "--set",
-            "scale.seeds=[0, 1, 2]",
-            "tables/pooled.toml",
-        ],
-    );
+    let report = project.json(&[
+        "--quiet",
+        "run",
+        "--json",
+        "--set",
+        "scale.seeds=[0, 1, 2]",
+        "tables/pooled.toml",
+    ]);
     assert_eq!(report["table"]["rows"][0]["cells"][0]["n"], 24);
 }
 
@@ -140,10 +123,7 @@ fn a_row_may_name_its_own_reference() {
             "{TRIALS_TABLE}\n[[row]]\nlabel = \"best\"\nrecipe = \"../recipes/trials.toml\"\nset = {{ bonus = 4 }}\ndelta_vs = \"better\"\n"
         ),
     );
-    let report = json_of(
-        &project,
-        &["--quiet", "run", "--json", "tables/pooled.toml"],
-    );
+    let report = project.json(&["--quiet", "run", "--json", "tables/pooled.toml"]);
     let best = &report["table"]["rows"][2];
     assert_eq!(best["delta_vs"], "better");
     assert_eq!(best["delta"], 12.5);
@@ -168,15 +148,12 @@ fn diff_names_only_the_replicated_cells_that_move() {
         "recipes/trials_bonus.toml",
         "extends = [\"trials.toml\"]\n[params]\nbonus = 1\n",
     );
-    let value = json_of(
-        &project,
-        &[
-            "diff",
-            "--json",
-            "recipes/trials.toml",
-            "recipes/trials_bonus.toml",
-        ],
-    );
+    let value = project.json(&[
+        "diff",
+        "--json",
+        "recipes/trials.toml",
+        "recipes/trials_bonus.toml",
+    ]);
     // Row `better` sets its own bonus, so only the two cells of row `base` move.
     let moved: Vec<(String, String)> = value["cells"]
         .as_array()

@@ -11,7 +11,20 @@ use std::process::ExitCode;
 pub fn gc(cli: &Cli, dry_run: bool, keep_runs: usize, json: bool) -> CommandResult {
     let store = open_store(cli, None)?;
     let mut roots = Vec::new();
-    if let Some(root) = find_project_root(std::path::Path::new(".")) {
+    // The project whose tables are the roots: the one holding the store (the default store is
+    // its `artifacts/`), else the one of the working folder. Without one, nothing is a root.
+    let project = find_project_root(store.root())
+        .or_else(|| find_project_root(std::path::Path::new(".")))
+        .ok_or_else(|| {
+            Failure::Usage(format!(
+                "error: no project (a folder with `recipes/scales/`) holds the store at {} \
+                 or the working folder, so gc cannot tell what is in use\n\nhint: run gc from \
+                 the project whose tables use this store",
+                crate::recipe::sources::display_path(store.root())
+            ))
+        })?;
+    {
+        let root = project;
         let registry = crate::ops::registry();
         let mut tables: Vec<_> = std::fs::read_dir(root.join("tables"))
             .into_iter()

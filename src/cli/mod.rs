@@ -13,6 +13,7 @@ mod robot;
 mod run;
 mod schema;
 mod show;
+mod store;
 mod verify;
 mod world;
 
@@ -58,6 +59,9 @@ pub enum Command {
         /// Print one JSON object: counts, the table, the nodes.
         #[arg(long)]
         json: bool,
+        /// Re-hash every object a cache hit names (by default presence and size are checked).
+        #[arg(long)]
+        paranoid: bool,
     },
     /// Show what would run, what is cached, and why.
     Plan {
@@ -120,6 +124,11 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Check the store itself: every object re-hashed, every record and run read.
+    Store {
+        #[command(subcommand)]
+        command: store::StoreCommand,
+    },
     /// List the ops.
     Ops {
         #[arg(long)]
@@ -179,12 +188,14 @@ pub fn main() -> ExitCode {
         }
     };
     size_kernel_pools(crate::engine::execute::threads_per_node(cli.jobs));
+    crate::engine::process_groups::install_termination_handler();
     let result = match cli.command {
         Command::Run {
             ref file,
             ref resolve,
             json,
-        } => run::run(&cli, file, resolve, cli.jobs, json),
+            paranoid,
+        } => run::run(&cli, file, resolve, cli.jobs, json, paranoid),
         Command::Plan {
             ref file,
             ref resolve,
@@ -226,6 +237,7 @@ pub fn main() -> ExitCode {
             keep_runs,
             json,
         } => gc::gc(&cli, dry_run, keep_runs, json),
+        Command::Store { ref command } => store::store(&cli, command),
         Command::Ops { json } => ops::ops(json),
         Command::Robot { ref command } => robot::robot(command),
         Command::Camera { ref command } => camera::camera(command),

@@ -2,7 +2,9 @@
 //!
 //! `--json` prints one object: `{"executed": N, "cached": N, "failed": N, "skipped": N,
 //! "table": {…} | null, "nodes": [{"label", "op", "status", "key", "outputs"}]}`; the integer
-//! fields are stable for scripts.
+//! fields are stable for scripts. A table whose printed output the store cannot give back
+//! (damaged, deleted) fails with exit 1; the read moved the object aside, so the next run
+//! rebuilds it. `--paranoid` re-hashes every object a cache hit names.
 
 use super::common::{CommandResult, Failure, display, load, open_store, print_json, store_failure};
 use super::{Cli, ResolveArgs};
@@ -20,6 +22,7 @@ pub fn run(
     resolve: &ResolveArgs,
     jobs: usize,
     json: bool,
+    paranoid: bool,
 ) -> CommandResult {
     let registry = crate::ops::registry();
     let target = load(&registry, file, resolve)?;
@@ -34,23 +37,30 @@ pub fn run(
         &ExecuteOptions {
             jobs,
             display: &display,
+            paranoid,
         },
     );
-    remember_labels(&target.graph, &execution.results, &store).map_err(store_failure)?;
-    let keys = execution.results.iter().filter_map(|r| r.key).collect();
-    store
-        .record_run(&RunRecord {
+    // A run served wholly from the cache only reads; on a read-only store it is not recorded.
+    let only_read = execution.executed() == 0 && execution.failed() == 0;
+    let bookkeeping = remember_labels(&target.graph, &execution.results, &store).and_then(|()| {
+        store.record_run(&RunRecord {
             id: run_id(),
             target: crate::recipe::sources::display_path(file),
-            keys,
+            keys: execution.results.iter().filter_map(|r| r.key).collect(),
         })
-        .map_err(store_failure)?;
+    });
+    match bookkeeping {
+        Err(error) if only_read && error.is_read_only() => {
+            eprintln!("warning: the store is read-only, so this run is not recorded ({error})")
+        }
+        other => other.map_err(store_failure)?,
+    }
     let elapsed = started.elapsed().as_secs_f64();
     let failures = failure_report(&target, &execution);
     if json {
-        print_json(&json_report(&target, &execution, &store));
+        print_json(&json_report(&target, &execution, &store)?);
     } else {
-        print_result(&target, &execution, &store);
+        print_result(&target, &execution, &store)?;
     }
     if !cli.quiet && !json {
         eprintln!(
@@ -115,15 +125,32 @@ fn failure_report(target: &Target, execution: &Execution) -> Option<String> {
     (!message.is_empty()).then_some(message)
 }
 
-fn read_text(store: &Store, execution: &Execution, index: usize, output: &str) -> Option<String> {
-    let digest = execution.results[index].outputs.get(output)?;
-    String::from_utf8(store.read(digest).ok()?).ok()
+/// The text of output `output` of node `index`: `None` when the node produced nothing (it
+/// failed, and the failure is reported), an error when the store cannot give back what it
+/// recorded (a damaged object is moved aside by the read, so the next run rebuilds it).
+fn read_text(
+    store: &Store,
+    execution: &Execution,
+    index: usize,
+    output: &str,
+) -> Result<Option<String>, Failure> {
+    let Some(digest) = execution.results[index].outputs.get(output) else {
+        return Ok(None);
+    };
+    let bytes = store
+        .read(digest)
+        .map_err(|e| Failure::Failed(format!("error: cannot print the table's `{output}`: {e}")))?;
+    String::from_utf8(bytes).map(Some).map_err(|_| {
+        Failure::Failed(format!(
+            "error: the table's `{output}` (object {digest}) is not UTF-8 text"
+        ))
+    })
 }
 
-fn print_result(target: &Target, execution: &Execution, store: &Store) {
+fn print_result(target: &Target, execution: &Execution, store: &Store) -> Result<(), Failure> {
     match &target.kind {
         TargetKind::Table { report, .. } => {
-            if let Some(markdown) = read_text(store, execution, *report, "markdown") {
+            if let Some(markdown) = read_text(store, execution, *report, "markdown")? {
                 print!("{markdown}");
             }
         }
@@ -138,7 +165,7 @@ fn print_result(target: &Target, execution: &Execution, store: &Store) {
                 for (name, digest) in &result.outputs {
                     let path = crate::recipe::sources::display_path(&store.object_path(digest));
                     println!("  {name}: {} {path}", digest.short());
-                    if let Some(text) = small_json(store, digest) {
+                    if let Some(text) = small_json(store, digest)? {
                         for line in text.lines() {
                             println!("    {line}");
                         }
@@ -147,23 +174,37 @@ fn print_result(target: &Target, execution: &Execution, store: &Store) {
             }
         }
     }
+    Ok(())
 }
 
-/// The text of an output that is a small JSON document, to show inline.
-fn small_json(store: &Store, digest: &crate::store::Digest) -> Option<String> {
-    let bytes = store.read(digest).ok()?;
-    if bytes.len() > 2048 {
-        return None;
+/// The text of an output that is a small JSON document, to show inline; a damaged object is
+/// an error (the read moves it aside).
+fn small_json(store: &Store, digest: &crate::store::Digest) -> Result<Option<String>, Failure> {
+    let small = std::fs::metadata(store.object_path(digest)).is_ok_and(|m| m.len() <= 2048);
+    if !small {
+        return Ok(None);
     }
-    let value: serde_json::Value = serde_json::from_slice(&bytes).ok()?;
-    serde_json::to_string_pretty(&value).ok()
+    let bytes = store
+        .read(digest)
+        .map_err(|e| Failure::Failed(format!("error: cannot print output {digest}: {e}")))?;
+    let value: Option<serde_json::Value> = serde_json::from_slice(&bytes).ok();
+    Ok(value.and_then(|v| serde_json::to_string_pretty(&v).ok()))
 }
 
-fn json_report(target: &Target, execution: &Execution, store: &Store) -> serde_json::Value {
+fn json_report(
+    target: &Target,
+    execution: &Execution,
+    store: &Store,
+) -> Result<serde_json::Value, Failure> {
     let table = match &target.kind {
-        TargetKind::Table { report, .. } => read_text(store, execution, *report, "json")
-            .and_then(|t| serde_json::from_str(&t).ok())
-            .unwrap_or(serde_json::Value::Null),
+        TargetKind::Table { report, .. } => match read_text(store, execution, *report, "json")? {
+            Some(text) => serde_json::from_str(&text).map_err(|e| {
+                Failure::Failed(format!(
+                    "error: the table's `json` output does not parse: {e}"
+                ))
+            })?,
+            None => serde_json::Value::Null,
+        },
         TargetKind::Recipe { .. } => serde_json::Value::Null,
     };
     let nodes: Vec<serde_json::Value> = target
@@ -181,12 +222,12 @@ fn json_report(target: &Target, execution: &Execution, store: &Store) -> serde_j
             })
         })
         .collect();
-    serde_json::json!({
+    Ok(serde_json::json!({
         "executed": execution.executed(),
         "cached": execution.cached(),
         "failed": execution.failed(),
         "skipped": execution.skipped(),
         "table": table,
         "nodes": nodes,
-    })
+    }))
 }

@@ -64,6 +64,7 @@ pub fn verify(
             &ExecuteOptions {
                 jobs,
                 display: &display,
+                paranoid: false,
             },
         );
         if update_lock && report.failures.is_empty() {

@@ -1,4 +1,5 @@
-//! Running a graph: ready nodes in parallel (`--jobs`), cache hits taken from the store, one
+//! Running a graph: ready nodes in parallel (`--jobs`), cache hits taken from the store (only
+//! records whose outputs are all there, at their recorded sizes; see `store::Lookup`), one
 //! process per node key at a time across runs (the store's node lock), a failing node stopping
 //! only its dependents, everything finished staying cached.
 
@@ -8,7 +9,7 @@ use super::op::OpError;
 use super::progress::Display;
 use super::registry::Registry;
 use super::run_context::{Progress, RunContext};
-use crate::store::{Digest, NodeRecord, Store};
+use crate::store::{Digest, Lookup, NodeRecord, Store, StoreError};
 use std::collections::BTreeMap;
 use std::sync::mpsc;
 use std::time::Instant;
@@ -74,6 +75,8 @@ impl Execution {
 pub struct ExecuteOptions<'a> {
     pub jobs: usize,
     pub display: &'a Display,
+    /// Re-hash every object a cache hit names (otherwise presence and size are checked).
+    pub paranoid: bool,
 }
 
 /// Runs the nodes `wanted` needs (all when `None`), in dependency order.
@@ -136,7 +139,7 @@ pub fn execute(
                     .collect();
                 let key = node_key(node, &inputs);
                 // A cache hit needs no thread.
-                match store.get_record(&key) {
+                match cached_record(store, &key, node, options) {
                     Ok(Some(record)) => {
                         results[index] = NodeResult {
                             status: NodeStatus::Cached,
@@ -175,7 +178,7 @@ pub fn execute(
                         inputs,
                         registry,
                         store,
-                        options.display,
+                        options,
                         threads_per_node,
                     );
                     let _ = sender.send((index, result));
@@ -244,15 +247,39 @@ fn skip_dependents(
     }
 }
 
+/// The record of `key` if it can serve as a cache hit. One that cannot (unreadable, naming
+/// another node, an output missing or resized, or re-hashed differently under `paranoid`) has
+/// been moved aside by the store; the node is rebuilt, with a warning.
+fn cached_record(
+    store: &Store,
+    key: &Digest,
+    node: &GraphNode,
+    options: &ExecuteOptions<'_>,
+) -> Result<Option<NodeRecord>, StoreError> {
+    match store.lookup_record(key, options.paranoid)? {
+        Lookup::Hit(record) => Ok(Some(*record)),
+        Lookup::Miss => Ok(None),
+        Lookup::Quarantined { reason } => {
+            options.display.warn(&format!(
+                "warning: {}: its cached result cannot be used ({reason}); it was moved aside \
+                 and the node is rebuilt",
+                node.label()
+            ));
+            Ok(None)
+        }
+    }
+}
+
 fn run_node(
     node: &GraphNode,
     key: Digest,
     inputs: BTreeMap<String, Digest>,
     registry: &Registry,
     store: &Store,
-    display: &Display,
+    options: &ExecuteOptions<'_>,
     threads: usize,
 ) -> NodeResult {
+    let display = options.display;
     let failed = |error: String| NodeResult {
         status: NodeStatus::Failed { error },
         key: Some(key),
@@ -263,7 +290,7 @@ fn run_node(
         Ok(lock) => lock,
         Err(error) => return failed(error.to_string()),
     };
-    match store.get_record(&key) {
+    match cached_record(store, &key, node, options) {
         Ok(Some(record)) => {
             return NodeResult {
                 status: NodeStatus::Cached,
@@ -353,6 +380,8 @@ fn run_node(
         inputs,
         outputs: outputs.clone(),
         log: log_digest,
+        // Filled by the store when it publishes the record.
+        output_bytes: BTreeMap::new(),
         determinism: serde_json::to_value(node.determinism).expect("serializes"),
         wall_time_s,
         tool_version: env!("CARGO_PKG_VERSION").to_string(),

@@ -1,4 +1,5 @@
-//! Code fingerprints of op files, computed by `build.rs` (see there for what they cover).
+//! Code fingerprints of op files, computed by `build.rs` from the crate's import graph
+//! (`code_graph.rs`; see there and `build.rs` for what they cover).
 
 include!(concat!(env!("OUT_DIR"), "/fingerprints.rs"));
 

@@ -5,6 +5,8 @@
 //! `crate::store`.
 
 pub mod canonical;
+#[cfg(test)]
+mod code_graph;
 pub mod diff;
 pub mod execute;
 pub mod fingerprint;
@@ -14,6 +16,7 @@ pub mod key;
 pub mod lock;
 pub mod op;
 pub mod plan;
+pub mod process_groups;
 pub mod progress;
 pub mod provenance;
 pub mod registry;

@@ -37,6 +37,16 @@ impl Display {
         Self { mode, multi }
     }
 
+    /// A warning: shown even under `--quiet`, without garbling the bars.
+    pub fn warn(&self, text: &str) {
+        match &self.multi {
+            Some(multi) if self.mode != ProgressMode::Quiet => {
+                let _ = multi.println(text);
+            }
+            _ => eprintln!("{text}"),
+        }
+    }
+
     /// A message line that does not garble the bars.
     pub fn line(&self, text: &str) {
         match (&self.multi, self.mode) {

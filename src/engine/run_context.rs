@@ -81,9 +81,10 @@ impl<'a> RunContext<'a> {
             .ok_or_else(|| OpError::new(format!("input `{name}` is not connected")))
     }
 
-    /// The read-only store path of a file input.
+    /// The read-only store path of a file input, re-hashed once per process before it is handed
+    /// out (a damaged object is moved aside, and the error says to run again to rebuild it).
     pub fn input_path(&self, name: &str) -> Result<PathBuf, OpError> {
-        Ok(self.store.object_path(&self.input_digest(name)?))
+        Ok(self.store.verified_path(&self.input_digest(name)?)?)
     }
 
     /// The bytes of a file input.

@@ -78,9 +78,21 @@ pub fn verify(
             NodeStatus::Skipped { .. } | NodeStatus::NotRequested => continue,
             NodeStatus::Cached | NodeStatus::Executed { .. } => report.rebuilt += 1,
         }
-        let Some(current) = current_outputs(result.key, store) else {
-            report.not_in_store += 1;
-            continue;
+        // A node whose key differs from every stored one has different inputs or parameters
+        // (an upstream divergence, already reported, or another scale): nothing to compare.
+        let current = match result.key.map(|key| store.get_record(&key)) {
+            None | Some(Ok(None)) => {
+                report.not_in_store += 1;
+                continue;
+            }
+            Some(Err(error)) => {
+                report.failures.push(format!(
+                    "{}: the store's record of this node is unreadable: {error}",
+                    node.label()
+                ));
+                continue;
+            }
+            Some(Ok(Some(record))) => record.outputs,
         };
         report.compared += 1;
         let differing =
@@ -175,14 +187,6 @@ pub fn lock_cells(
         }
     }
     out
-}
-
-/// What the current store holds for this node under the same key. A node whose key differs
-/// from every stored one has different inputs or parameters (an upstream divergence, already
-/// reported, or another scale): there is nothing to compare it with.
-fn current_outputs(key: Option<Digest>, store: &Store) -> Option<BTreeMap<String, Digest>> {
-    let record = store.get_record(&key?).ok()??;
-    Some(record.outputs)
 }
 
 fn compare_outputs(

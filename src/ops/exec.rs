@@ -3,9 +3,18 @@
 //! Inputs are materialised read-only under `inputs/NAME` of a private folder; the program runs
 //! there with a cleared environment (plus the `env` values and the `env_allow` names passed
 //! through) and must leave each declared output at its path under `outputs/`. The argv, the
-//! `env` values, the allowed names with their values, and the digest of a declared `tool` file
-//! or container `image` enter the key. A program that exits 0 but leaves a declared output
-//! missing fails the node, and nothing is cached.
+//! `env` values, the allowed names with the digests of their values (records are readable by
+//! anyone who can read the store, so the values themselves are not kept), and the digest of a
+//! declared `tool` file or container `image` enter the key. A program that exits 0 but leaves a
+//! declared output missing, or leaves a symbolic link as an output, fails the node, and nothing
+//! is cached.
+//!
+//! The program runs in the Landlock sandbox of `ops::sandbox` (writes only below its work
+//! folder; `sandbox = "none"` opts out), with `TMPDIR` in its work folder.
+//! The program leads its own process group: at `timeout_s`, and when the program itself exits,
+//! the whole group is killed, so a background job it started can neither outlive it nor hold
+//! its pipes open; SIGINT or SIGTERM to gra-repro kills it too (`engine::process_groups`).
+//! The log keeps the last `LOG_TAIL_BYTES` of stdout and of stderr.
 //!
 //! In argv, `{in.NAME}` is the path of input NAME, `{out.NAME}` the path an output must be
 //! written to, `{work}` the private folder.
@@ -15,8 +24,12 @@ use crate::engine::run_context::RunContext;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
+
+/// The bytes of each of stdout and stderr kept in the node's log: the tail.
+pub const LOG_TAIL_BYTES: usize = 1 << 20;
 
 /// The PATH a program sees unless `PATH` is in `env_allow`.
 pub const DEFAULT_PATH: &str = "/usr/local/bin:/usr/bin:/bin";
@@ -48,6 +61,24 @@ pub struct ExecParams {
     /// `bitwise` (default) or metric-stable tolerances `{ abs = …, rel = … }`.
     #[serde(default)]
     pub tolerance: Option<Tolerance>,
+    /// `"landlock"` (default): the program may write only its work folder and read the
+    /// system's folders, its inputs, its `tool` and `read` (see `ops::sandbox`); `"none"` runs
+    /// it with the user's full rights (the opt-out where Landlock is missing).
+    #[serde(default)]
+    pub sandbox: SandboxMode,
+    /// Files or folders the program may also read in the sandbox (a virtual environment, a
+    /// model cache), relative to the recipe.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub read: Vec<String>,
+}
+
+/// Whether an exec program runs in the Landlock sandbox.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize, JsonSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum SandboxMode {
+    #[default]
+    Landlock,
+    None,
 }
 
 /// Tolerances of a metric-stable program.
@@ -139,12 +170,40 @@ impl TypedOp for Exec {
                 Some(digest.to_string())
             }
         };
-        Ok(serde_json::json!({ "env_allowed": allowed, "tool_digest": tool_digest }))
+        let read_base = context.field_dirs.get("read").cloned().unwrap_or_default();
+        let mut read_paths = Vec::new();
+        for read in &params.read {
+            let path = std::path::absolute(read_base.join(read))
+                .map_err(|e| ParamsError::at("read", format!("`{read}`: {e}")))?;
+            read_paths.push(path.to_string_lossy().to_string());
+        }
+        if let Some(tool) = &params.tool {
+            let base = context.field_dirs.get("tool").cloned().unwrap_or_default();
+            if let Ok(path) = std::path::absolute(base.join(tool)) {
+                read_paths.push(path.to_string_lossy().to_string());
+            }
+        }
+        Ok(serde_json::json!({
+            "env_allowed": allowed,
+            "tool_digest": tool_digest,
+            "read_paths": read_paths,
+        }))
     }
 
     fn key_params(params: &ExecParams, local: &serde_json::Value) -> serde_json::Value {
         let mut key = serde_json::to_value(params).expect("serializes");
-        key["env_allow"] = local["env_allowed"].clone();
+        // The passed-through values enter the key as digests: records are world-readable.
+        let digests: serde_json::Map<String, serde_json::Value> = local["env_allowed"]
+            .as_object()
+            .into_iter()
+            .flatten()
+            .map(|(name, value)| {
+                let value = value.as_str().unwrap_or_default();
+                let digest = crate::store::hash_bytes(value.as_bytes()).to_string();
+                (name.clone(), serde_json::Value::String(digest))
+            })
+            .collect();
+        key["env_allow"] = serde_json::Value::Object(digests);
         key["tool"] = local["tool_digest"].clone();
         key
     }
@@ -188,7 +247,9 @@ impl TypedOp for Exec {
             .env("PATH", DEFAULT_PATH)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
-            .stderr(Stdio::piped());
+            .stderr(Stdio::piped())
+            // Its own process group, so that the program and whatever it starts end together.
+            .process_group(0);
         if let Some(allowed) = context.local["env_allowed"].as_object() {
             for (name, value) in allowed {
                 command.env(name, value.as_str().unwrap_or_default());
@@ -197,11 +258,52 @@ impl TypedOp for Exec {
         for (name, value) in &params.env {
             command.env(name, value);
         }
+        let tmp = work.join("tmp");
+        std::fs::create_dir_all(&tmp)?;
+        command.env("TMPDIR", &tmp);
+        let mut ruleset = None;
+        if params.sandbox == SandboxMode::Landlock {
+            let read: Vec<PathBuf> = context.local["read_paths"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .filter_map(|p| p.as_str().map(PathBuf::from))
+                .collect();
+            let built = super::sandbox::ruleset(&work, &read).map_err(|e| {
+                OpError::new(format!(
+                    "cannot enforce the exec sandbox on this kernel: {e}"
+                ))
+                .with_hint(
+                    "the sandbox needs Landlock (ABI 3, Linux 6.2 or later, enabled in the \
+                         kernel's LSM list); to run this program with your full rights, set \
+                         `sandbox = \"none\"` on the node",
+                )
+            })?;
+            ruleset = Some(built);
+        }
+        // SAFETY: the closure runs between fork and exec and makes only system calls: prctl so
+        // that the program dies with gra-repro (even a SIGKILLed one; the spawning thread waits
+        // for the program, so it outlives it), and the two of `sandbox::enforce`, whose rules
+        // were built (and allocated) before the fork.
+        unsafe {
+            command.pre_exec(move || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                match ruleset.take() {
+                    Some(ruleset) => super::sandbox::enforce(ruleset),
+                    None => Ok(()),
+                }
+            });
+        }
         context.log(format!("$ {}", argv.join(" ")));
         let child = command.spawn().map_err(|e| {
             OpError::new(format!("cannot start `{}`: {e}", argv[0]))
                 .with_hint("argv[0] must be a program on PATH or a path to one")
         })?;
+        let _tracked = i32::try_from(child.id())
+            .ok()
+            .map(crate::engine::process_groups::register);
         let output = wait_with_timeout(child, params.timeout_s)?;
         let stdout = String::from_utf8_lossy(&output.stdout);
         let stderr = String::from_utf8_lossy(&output.stderr);
@@ -212,12 +314,27 @@ impl TypedOp for Exec {
             context.log(format!("--- stderr\n{stderr}"));
         }
         if !output.status.success() {
-            return Err(OpError::new(format!(
-                "`{}` exited with {}",
-                argv[0], output.status
-            )));
+            let mut error = OpError::new(format!("`{}` exited with {}", argv[0], output.status));
+            if params.sandbox == SandboxMode::Landlock
+                && (stderr.contains("Permission denied") || stdout.contains("Permission denied"))
+            {
+                error = error.with_hint(
+                    "it ran in the exec sandbox, which lets a program write only its work \
+                     folder and read the system's folders, its inputs, its `tool` and the \
+                     node's `read` paths: a `Permission denied` is the sandbox refusing \
+                     anything else",
+                );
+            }
+            return Err(error);
         }
         for (name, path) in &output_paths {
+            if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink()) {
+                return Err(OpError::new(format!(
+                    "output `{name}` ({}) is a symbolic link; an output must be the file or \
+                     folder itself",
+                    path.display()
+                )));
+            }
             if path.is_dir() {
                 context.put_output_dir(name, path)?;
             } else if path.is_file() {
@@ -274,23 +391,51 @@ fn expand(
     Ok(out)
 }
 
+/// Reads a pipe to its end, keeping only the last `LOG_TAIL_BYTES`; returns the kept bytes and
+/// how many were dropped before them.
+fn read_tail(mut pipe: impl std::io::Read) -> (Vec<u8>, u64) {
+    let mut kept = Vec::new();
+    let mut dropped = 0u64;
+    let mut chunk = vec![0u8; 64 << 10];
+    loop {
+        match pipe.read(&mut chunk) {
+            Ok(0) | Err(_) => break,
+            Ok(n) => {
+                kept.extend_from_slice(&chunk[..n]);
+                if kept.len() > 2 * LOG_TAIL_BYTES {
+                    let cut = kept.len() - LOG_TAIL_BYTES;
+                    kept.drain(..cut);
+                    dropped += cut as u64;
+                }
+            }
+        }
+    }
+    if kept.len() > LOG_TAIL_BYTES {
+        let cut = kept.len() - LOG_TAIL_BYTES;
+        kept.drain(..cut);
+        dropped += cut as u64;
+    }
+    (kept, dropped)
+}
+
+/// SIGKILL to every process of the program's group (it leads the group it was started in).
+fn kill_group(child: &std::process::Child) {
+    if let Ok(pid) = i32::try_from(child.id()) {
+        // SAFETY: kill(2) with a negative pid signals a process group; no memory is involved.
+        unsafe {
+            libc::kill(-pid, libc::SIGKILL);
+        }
+    }
+}
+
 fn wait_with_timeout(
     mut child: std::process::Child,
     timeout_s: Option<f64>,
 ) -> Result<std::process::Output, OpError> {
-    use std::io::Read;
-    let mut stdout = child.stdout.take().expect("piped");
-    let mut stderr = child.stderr.take().expect("piped");
-    let out_reader = std::thread::spawn(move || {
-        let mut buffer = Vec::new();
-        let _ = stdout.read_to_end(&mut buffer);
-        buffer
-    });
-    let err_reader = std::thread::spawn(move || {
-        let mut buffer = Vec::new();
-        let _ = stderr.read_to_end(&mut buffer);
-        buffer
-    });
+    let stdout = child.stdout.take().expect("piped");
+    let stderr = child.stderr.take().expect("piped");
+    let out_reader = std::thread::spawn(move || read_tail(stdout));
+    let err_reader = std::thread::spawn(move || read_tail(stderr));
     let started = std::time::Instant::now();
     let status = loop {
         if let Some(status) = child.try_wait()? {
@@ -299,17 +444,29 @@ fn wait_with_timeout(
         if let Some(limit) = timeout_s
             && started.elapsed().as_secs_f64() > limit
         {
-            let _ = child.kill();
+            kill_group(&child);
             let _ = child.wait();
+            let _ = (out_reader.join(), err_reader.join());
             return Err(OpError::new(format!(
-                "the program ran past its timeout of {limit} s"
+                "the program ran past its timeout of {limit} s (its whole process group was killed)"
             )));
         }
         std::thread::sleep(std::time::Duration::from_millis(5));
     };
+    // What the program left running in its group (a background job holding the pipes open)
+    // ends with it.
+    kill_group(&child);
+    let with_note = |(mut kept, dropped): (Vec<u8>, u64)| {
+        if dropped > 0 {
+            let mut note = format!("[… {dropped} earlier bytes not kept]\n").into_bytes();
+            note.append(&mut kept);
+            kept = note;
+        }
+        kept
+    };
     Ok(std::process::Output {
         status,
-        stdout: out_reader.join().unwrap_or_default(),
-        stderr: err_reader.join().unwrap_or_default(),
+        stdout: with_note(out_reader.join().unwrap_or_default()),
+        stderr: with_note(err_reader.join().unwrap_or_default()),
     })
 }

@@ -12,6 +12,7 @@ pub mod report_preservation_figure;
 pub mod report_stage1_overlays;
 pub mod report_table;
 pub mod report_value;
+pub mod sandbox;
 pub mod source;
 pub mod train;
 pub mod world;

@@ -2,10 +2,12 @@
 //! The engine adds one such node per table, with one input per cell (`r{row}c{column}`) except
 //! the cells a row declares `absent`, which are listed in `absent` and written as missing.
 
-use crate::engine::op::{OpError, Signature, TypedOp};
+use crate::engine::op::{OpError, ParamsError, PrepareContext, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
 use crate::report::figure::{render_raster, render_svg};
-use crate::report::table::{RowData, TableData, TableFigure, TableFormat, figure_of, render};
+use crate::report::table::{
+    RowData, TableData, TableFigure, TableFormat, check_templates, figure_of, render,
+};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -61,6 +63,15 @@ impl TypedOp for ReportTable {
             any_inputs: true,
             outputs: outputs.iter().map(|s| s.to_string()).collect(),
         }
+    }
+
+    fn check(
+        params: &ReportTableParams,
+        _context: &PrepareContext,
+    ) -> Result<serde_json::Value, ParamsError> {
+        check_templates(&params.format, &params.column_templates)
+            .map_err(|message| ParamsError::at("format", message))?;
+        Ok(serde_json::Value::Null)
     }
 
     fn run(params: &ReportTableParams, context: &mut RunContext<'_>) -> Result<(), OpError> {

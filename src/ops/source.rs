@@ -46,8 +46,16 @@ impl TypedOp for Source {
         })?;
         let (kind, digest) = if metadata.is_dir() {
             ("dir", crate::store::hash_dir(&path))
-        } else {
+        } else if metadata.is_file() {
             ("file", crate::store::hash_file(&path))
+        } else {
+            return Err(ParamsError::at(
+                "path",
+                format!(
+                    "`{}` is neither a regular file nor a folder (a device, a pipe or a socket)",
+                    params.path
+                ),
+            ));
         };
         let digest = digest.map_err(|e| ParamsError::at("path", e.to_string()))?;
         Ok(serde_json::json!({

@@ -11,13 +11,51 @@ use super::suggestion::did_you_mean;
 use super::value::{Entry, Item, Table, Value};
 use std::path::{Path, PathBuf};
 
+/// The largest recipe or table file read (far above any real one; a device or a runaway file
+/// is refused before it is read).
+pub const MAX_RECIPE_BYTES: u64 = 16 << 20;
+
+/// The text of a recipe or table file: a regular file (symbolic links followed) of at most
+/// [`MAX_RECIPE_BYTES`], in UTF-8 (an error names the line and column of the first bad byte).
+pub fn read_recipe_text(path: &Path) -> std::io::Result<String> {
+    use std::io::{Error, ErrorKind};
+    let metadata = std::fs::metadata(path)?;
+    if !metadata.is_file() {
+        return Err(Error::new(
+            ErrorKind::InvalidInput,
+            "it is not a regular file (a recipe is a TOML file)",
+        ));
+    }
+    if metadata.len() > MAX_RECIPE_BYTES {
+        return Err(Error::new(
+            ErrorKind::InvalidInput,
+            format!(
+                "it is {} bytes; a recipe is at most {MAX_RECIPE_BYTES}",
+                metadata.len()
+            ),
+        ));
+    }
+    let bytes = std::fs::read(path)?;
+    String::from_utf8(bytes).map_err(|error| {
+        let good = &error.as_bytes()[..error.utf8_error().valid_up_to()];
+        let line = good.iter().filter(|&&b| b == b'\n').count() + 1;
+        let column = good.iter().rev().take_while(|&&b| b != b'\n').count() + 1;
+        Error::new(
+            ErrorKind::InvalidData,
+            format!(
+                "line {line}, column {column}: the byte there is not UTF-8 (save the file as UTF-8)"
+            ),
+        )
+    })
+}
+
 /// Reads and parses a file; a missing file is an error at `referenced_at` when given.
 pub fn read_file(
     sources: &mut Sources,
     path: &Path,
     referenced_at: Option<Span>,
 ) -> Result<(Table, super::FileId), Diagnostic> {
-    let text = match std::fs::read_to_string(path) {
+    let text = match read_recipe_text(path) {
         Ok(text) => text,
         Err(error) => {
             let shown = super::sources::display_path(path);

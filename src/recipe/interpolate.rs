@@ -2,37 +2,39 @@
 //! type; a reference inside a longer string is replaced by the value's text. `$${` writes a
 //! literal `${`. References resolve in the parameter namespace (the recipe's `[params]`, with
 //! the scale profile under `scale`), which may itself contain references; cycles are errors.
+//! Each path is resolved once per namespace (memoized: linear in the references), and a chain
+//! of references nests at most [`MAX_DEPTH`] deep (an error, not a stack overflow).
+
+use std::collections::{BTreeMap, BTreeSet};
 
 use super::diagnostic::Diagnostic;
 use super::sources::{Sources, Span};
 use super::suggestion::did_you_mean;
 use super::value::{Entry, Item, Table, Value};
 
+/// How deep a chain of references (`a = "${b}"`, `b = "${c}"`, …) may nest.
+pub const MAX_DEPTH: usize = 256;
+
 /// Resolves every reference inside the namespace itself, so values can be substituted as-is.
 pub fn resolve_namespace(sources: &Sources, namespace: &Table) -> Result<Table, Diagnostic> {
-    let mut resolver = Resolver {
-        sources,
-        namespace,
-        stack: Vec::new(),
-    };
+    let mut resolver = Resolver::new(sources, namespace);
     resolver.table(namespace, &[])
 }
 
 /// Substitutes references in `item` from an already resolved namespace.
 pub fn substitute(sources: &Sources, namespace: &Table, item: &Item) -> Result<Item, Diagnostic> {
-    let mut resolver = Resolver {
-        sources,
-        namespace,
-        stack: Vec::new(),
-    };
+    let mut resolver = Resolver::new(sources, namespace);
     resolver.item(item)
 }
 
 struct Resolver<'a> {
     sources: &'a Sources,
     namespace: &'a Table,
-    /// Paths being resolved, for cycle detection.
+    /// Paths being resolved, in order (for the cycle's message) and as a set (to find it).
     stack: Vec<String>,
+    on_stack: BTreeSet<String>,
+    /// Paths already resolved.
+    resolved: BTreeMap<String, Item>,
 }
 
 /// One piece of a string: literal text or a reference with its span.
@@ -41,7 +43,17 @@ enum Piece {
     Reference(String, Span),
 }
 
-impl Resolver<'_> {
+impl<'a> Resolver<'a> {
+    fn new(sources: &'a Sources, namespace: &'a Table) -> Self {
+        Self {
+            sources,
+            namespace,
+            stack: Vec::new(),
+            on_stack: BTreeSet::new(),
+            resolved: BTreeMap::new(),
+        }
+    }
+
     fn table(&mut self, table: &Table, prefix: &[String]) -> Result<Table, Diagnostic> {
         let mut out = Table::default();
         for (key, entry) in &table.entries {
@@ -182,7 +194,10 @@ impl Resolver<'_> {
         let Some(entry) = self.namespace.get_path(&steps) else {
             return Err(self.unknown_reference(path, &steps, span));
         };
-        if self.stack.iter().any(|p| p == path) {
+        if let Some(done) = self.resolved.get(path) {
+            return Ok(done.clone());
+        }
+        if self.on_stack.contains(path) {
             return Err(Diagnostic::at(
                 self.sources,
                 span,
@@ -193,10 +208,22 @@ impl Resolver<'_> {
             )
             .with_hint("give one of these parameters a value instead of a reference"));
         }
+        if self.stack.len() >= MAX_DEPTH {
+            return Err(Diagnostic::at(
+                self.sources,
+                span,
+                format!("`${{{path}}}`: references nest more than {MAX_DEPTH} deep"),
+            )
+            .with_hint("give a parameter along the chain a value instead of a reference"));
+        }
         self.stack.push(path.to_string());
+        self.on_stack.insert(path.to_string());
         let resolved = self.item(&entry.item);
         self.stack.pop();
-        resolved
+        self.on_stack.remove(path);
+        let resolved = resolved?;
+        self.resolved.insert(path.to_string(), resolved.clone());
+        Ok(resolved)
     }
 
     fn unknown_reference(&self, path: &str, steps: &[String], span: Span) -> Diagnostic {
@@ -284,5 +311,25 @@ mod tests {
         let error = resolve_namespace(&sources, &table).unwrap_err();
         assert_eq!(error.hint.as_deref(), Some("did you mean `${steps}`?"));
         assert_eq!(error.location.unwrap().column, 6);
+    }
+
+    /// A chain of references: `x0 = "${x1}"`, …, the last one a value.
+    fn chain(links: usize) -> String {
+        let mut text: String = (0..links)
+            .map(|i| format!("x{i} = \"${{x{}}}\"\n", i + 1))
+            .collect();
+        text.push_str(&format!("x{links} = 7\n"));
+        text
+    }
+
+    #[test]
+    fn chains_resolve_up_to_the_depth_limit_and_fail_beyond_it_without_overflow() {
+        let (sources, table) = namespace(&chain(MAX_DEPTH - 1));
+        let resolved = resolve_namespace(&sources, &table).unwrap();
+        assert_eq!(resolved.get("x0").unwrap().item.value, Value::Integer(7));
+
+        let (sources, table) = namespace(&chain(10_000));
+        let error = resolve_namespace(&sources, &table).unwrap_err();
+        assert!(error.message.contains("nest more than 256 deep"), "{error}");
     }
 }

@@ -77,7 +77,7 @@ pub struct Replicate {
 
 /// Whether a file is a table (it has `[[row]]`) rather than a recipe.
 pub fn is_table_file(path: &Path) -> bool {
-    std::fs::read_to_string(path)
+    super::compose::read_recipe_text(path)
         .map(|text| text.lines().any(|l| l.trim_start().starts_with("[[row]]")))
         .unwrap_or(false)
 }

@@ -194,6 +194,29 @@ enum Piece {
     },
 }
 
+/// The most decimals a template or `format.decimals` may ask for.
+pub const MAX_DECIMALS: usize = 17;
+
+/// Checks a table's templates and `format.decimals` before any of its cells is built (the
+/// report op's plan-time check), so that a bad template costs no training.
+pub fn check_templates(
+    format: &TableFormat,
+    column_templates: &[Option<String>],
+) -> Result<(), String> {
+    let value = format.value.as_deref().unwrap_or("{value}");
+    for template in
+        std::iter::once(value).chain(column_templates.iter().flatten().map(String::as_str))
+    {
+        parse_template(template)?;
+    }
+    match format.decimals {
+        Some(d) if d > MAX_DECIMALS => {
+            Err(format!("format.decimals = {d}: at most {MAX_DECIMALS}"))
+        }
+        _ => Ok(()),
+    }
+}
+
 fn parse_template(template: &str) -> Result<Vec<Piece>, String> {
     let mut pieces = Vec::new();
     let mut rest = template;
@@ -209,10 +232,17 @@ fn parse_template(template: &str) -> Result<Vec<Piece>, String> {
         let sign = format.starts_with('+');
         let format = format.trim_start_matches('+');
         let decimals = match format.strip_prefix('.') {
-            Some(n) => Some(
-                n.parse::<usize>()
-                    .map_err(|_| format!("`{{{spec}}}`: write `{{field:.N}}` for N decimals"))?,
-            ),
+            Some(n) => {
+                let n = n
+                    .parse::<usize>()
+                    .map_err(|_| format!("`{{{spec}}}`: write `{{field:.N}}` for N decimals"))?;
+                if n > MAX_DECIMALS {
+                    return Err(format!(
+                        "`{{{spec}}}`: at most {MAX_DECIMALS} decimals (an f64 has 17 significant digits)"
+                    ));
+                }
+                Some(n)
+            }
             None if format.is_empty() => None,
             None => return Err(format!("`{{{spec}}}`: unknown format `{format}`")),
         };

@@ -75,6 +75,15 @@ impl StoreError {
     }
 }
 
+impl StoreError {
+    /// Whether the error is a write refused by a read-only store (permissions or a read-only
+    /// mount), which a run that only read from the store can pass over.
+    pub fn is_read_only(&self) -> bool {
+        matches!(self, StoreError::Io { source, .. }
+            if matches!(source.kind(), io::ErrorKind::PermissionDenied | io::ErrorKind::ReadOnlyFilesystem))
+    }
+}
+
 impl fmt::Display for StoreError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {

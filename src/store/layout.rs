@@ -4,9 +4,11 @@
 //! number of handles and processes may use the store together, while `gc` (which deletes) needs
 //! the lock exclusively and so never runs under a live `run`.
 
+use std::collections::BTreeSet;
 use std::fs::{self, File, OpenOptions};
 use std::io;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 use super::atomic_file::{self, READ_ONLY_MODE};
 use super::digest::Digest;
@@ -27,6 +29,8 @@ pub struct Store {
     version_dir: PathBuf,
     /// Open for the handle's lifetime with a shared lock; `gc` converts it to exclusive.
     pub(crate) store_lock: File,
+    /// Objects re-hashed by `verified_path` through this handle (each is hashed once).
+    verified: Mutex<BTreeSet<Digest>>,
 }
 
 impl std::fmt::Debug for Store {
@@ -75,6 +79,12 @@ impl Store {
             // A store on a read-only mount can still be read (flock needs no write access).
             .or_else(|error| File::open(&lock_path).map_err(|_| error))
             .map_err(|e| StoreError::io("open", &lock_path, e))?;
+        // No other handle has the store open (each holds the lock shared while it lives): what
+        // is left in tmp/ was left by processes that died (killed mid-write); remove it.
+        if store_lock.try_lock().is_ok() {
+            clear_dead_temps(&version_dir.join("tmp"));
+            let _ = store_lock.unlock();
+        }
         store_lock
             .lock_shared()
             .map_err(|e| StoreError::io("lock", &lock_path, e))?;
@@ -82,7 +92,22 @@ impl Store {
             root: root.to_path_buf(),
             version_dir,
             store_lock,
+            verified: Mutex::new(BTreeSet::new()),
         })
+    }
+
+    pub(crate) fn is_verified(&self, digest: &Digest) -> bool {
+        self.verified
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+            .contains(digest)
+    }
+
+    pub(crate) fn mark_verified(&self, digest: &Digest) {
+        self.verified
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+            .insert(*digest);
     }
 
     /// The root this handle was opened on.
@@ -194,6 +219,15 @@ fn check_format_marker(version_dir: &Path) -> Result<(), StoreError> {
         }
     }
     Ok(())
+}
+
+/// Removes every entry of `tmp` (best effort: a read-only store keeps its leftovers).
+fn clear_dead_temps(tmp: &Path) {
+    if let Ok(entries) = fs::read_dir(tmp) {
+        for entry in entries.flatten() {
+            let _ = atomic_file::remove_forcefully(&entry.path());
+        }
+    }
 }
 
 #[cfg(test)]

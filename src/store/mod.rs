@@ -40,12 +40,14 @@
 //! sorted by name, `{"name","kind":"file"|"tree","executable","digest"}` (see `tree.rs`).
 
 mod atomic_file;
+mod audit;
 mod canonical_json;
 mod digest;
 mod error;
 mod gc;
 mod label_index;
 mod layout;
+mod lookup;
 mod materialize;
 mod node_lock;
 mod node_record;
@@ -56,11 +58,13 @@ mod scratch_dir;
 mod test_support;
 mod tree;
 
+pub use audit::AuditReport;
 pub use canonical_json::to_canonical_json;
 pub use digest::{Digest, hash_bytes, hash_file};
 pub use error::StoreError;
 pub use gc::GcReport;
 pub use layout::{FORMAT_VERSION, Store};
+pub use lookup::Lookup;
 pub use node_lock::NodeLock;
 pub use node_record::NodeRecord;
 pub use run_record::RunRecord;

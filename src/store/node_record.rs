@@ -14,6 +14,7 @@ use super::canonical_json::to_canonical_json;
 use super::digest::Digest;
 use super::error::StoreError;
 use super::layout::Store;
+use super::lookup::Tally;
 
 /// What one node computed from what. The engine fills it; the store only checks and keeps it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -31,6 +32,10 @@ pub struct NodeRecord {
     pub outputs: BTreeMap<String, Digest>,
     /// The digest of the node's log, if it kept one.
     pub log: Option<Digest>,
+    /// Output name (and `log`) → the bytes of its object and every object below it, filled by
+    /// `put_record`: a cache hit checks them (records written before this field have none).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub output_bytes: BTreeMap<String, u64>,
     /// The op's determinism class (bitwise, or metric-stable with tolerances), as the engine
     /// describes it.
     pub determinism: serde_json::Value,
@@ -68,27 +73,36 @@ impl Store {
     /// of a metric-stable node may record other digests).
     pub fn put_record(&self, record: &NodeRecord) -> Result<(), StoreError> {
         let path = self.record_path(&record.key);
+        let mut record = record.clone();
+        record.output_bytes.clear();
         let named = record
             .outputs
             .iter()
             .map(|(name, digest)| (name.as_str(), digest))
             .chain(record.log.iter().map(|digest| ("log", digest)));
+        let mut sizes = BTreeMap::new();
         for (name, digest) in named {
-            if !self.is_complete(digest)? {
-                return Err(StoreError::RecordOutputMissing {
-                    key: record.key,
-                    output: name.to_string(),
-                    digest: *digest,
-                });
+            match self.tally(digest, false)? {
+                Tally::Complete { bytes } => {
+                    sizes.insert(name.to_string(), bytes);
+                }
+                Tally::Missing(_) | Tally::Damaged(_) => {
+                    return Err(StoreError::RecordOutputMissing {
+                        key: record.key,
+                        output: name.to_string(),
+                        digest: *digest,
+                    });
+                }
             }
         }
+        record.output_bytes = sizes;
         if !record.wall_time_s.is_finite() {
             return Err(StoreError::Encode {
                 path,
                 reason: format!("wall_time_s is {}", record.wall_time_s),
             });
         }
-        let bytes = to_canonical_json(record).map_err(|e| StoreError::Encode {
+        let bytes = to_canonical_json(&record).map_err(|e| StoreError::Encode {
             path: path.clone(),
             reason: e.to_string(),
         })?;
@@ -152,6 +166,7 @@ pub(crate) mod tests {
                 .map(|(name, digest)| (name.to_string(), *digest))
                 .collect(),
             log,
+            output_bytes: BTreeMap::new(),
             determinism: serde_json::json!("bitwise"),
             wall_time_s: 0.25,
             tool_version: "0.1.0".into(),
@@ -169,7 +184,10 @@ pub(crate) mod tests {
         let record = sample_record(key, &[("result", output)], Some(log));
         assert_eq!(store.get_record(&key).unwrap(), None);
         store.put_record(&record).unwrap();
-        assert_eq!(store.get_record(&key).unwrap(), Some(record.clone()));
+        // The store adds the size of each output and the log.
+        let mut stored = record.clone();
+        stored.output_bytes = BTreeMap::from([("log".to_string(), 9), ("result".to_string(), 3)]);
+        assert_eq!(store.get_record(&key).unwrap(), Some(stored));
         assert!(store.record_is_complete(&record).unwrap());
         assert_eq!(store.record_keys().unwrap(), vec![key]);
 
@@ -184,7 +202,7 @@ pub(crate) mod tests {
         let mut sorted = top_keys.clone();
         sorted.sort();
         assert_eq!(top_keys, sorted);
-        assert_eq!(top_keys.len(), 12);
+        assert_eq!(top_keys.len(), 13);
         assert!(text.find("\"alpha\"").unwrap() < text.find("\"zeta\"").unwrap());
         assert!(text.find("\"a\": null").unwrap() < text.find("\"b\": true").unwrap());
         assert_eq!(
