@@ -58,7 +58,18 @@ impl Store {
             .map(|(name, digest)| (format!("output `{name}`"), name.as_str(), digest))
             .chain(record.log.iter().map(|d| ("its log".to_string(), "log", d)));
         for (what, name, digest) in named {
-            let problem = match self.tally(digest, paranoid)? {
+            // A plain file whose size is the recorded one is whole without opening it (a tree
+            // records more bytes than its manifest holds, so it is always walked).
+            let recorded = record.output_bytes.get(name).copied();
+            let size = fs::symlink_metadata(self.object_path(digest))
+                .ok()
+                .filter(|m| m.is_file())
+                .map(|m| m.len());
+            let tally = match recorded {
+                Some(bytes) if !paranoid && size == Some(bytes) => Tally::Complete { bytes },
+                _ => self.tally(digest, paranoid)?,
+            };
+            let problem = match tally {
                 Tally::Complete { bytes } => match record.output_bytes.get(name) {
                     Some(&expected) if expected != bytes => {
                         // Find (and move aside) the object whose size changed.
