@@ -23,15 +23,23 @@ fn two_concurrent_runs_compute_each_node_once() {
     );
     let a = project
         .command(&["run", "--quiet", "tables/many.toml"])
+        .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     let b = project
         .command(&["run", "--quiet", "tables/many.toml"])
+        .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     let a = a.wait_with_output().unwrap();
     let b = b.wait_with_output().unwrap();
-    assert!(a.status.success() && b.status.success());
+    for run in [&a, &b] {
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+    }
     let lines = std::fs::read_to_string(&counter).unwrap();
     let mut names: Vec<&str> = lines.lines().collect();
     names.sort();

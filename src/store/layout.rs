@@ -58,17 +58,6 @@ impl Store {
         for name in SUBDIRECTORIES {
             atomic_file::create_dir_durably(&version_dir.join(name))?;
         }
-        let marker = version_dir.join("FORMAT");
-        if !marker.exists() {
-            // Two processes creating one store at once both write identical bytes: harmless.
-            atomic_file::write_atomically(
-                &version_dir.join("tmp"),
-                "format",
-                &marker,
-                FORMAT_MARKER.as_bytes(),
-                READ_ONLY_MODE,
-            )?;
-        }
         let lock_path = version_dir.join("store.lock");
         let store_lock = OpenOptions::new()
             .read(true)
@@ -88,6 +77,18 @@ impl Store {
         store_lock
             .lock_shared()
             .map_err(|e| StoreError::io("lock", &lock_path, e))?;
+        // Written under the shared lock, so that no other process's open clears its temp file.
+        let marker = version_dir.join("FORMAT");
+        if !marker.exists() {
+            // Two processes creating one store at once both write identical bytes: harmless.
+            atomic_file::write_atomically(
+                &version_dir.join("tmp"),
+                "format",
+                &marker,
+                FORMAT_MARKER.as_bytes(),
+                READ_ONLY_MODE,
+            )?;
+        }
         Ok(Store {
             root: root.to_path_buf(),
             version_dir,
