@@ -10,7 +10,7 @@ use serde::Serialize;
 use super::digest::hash_file;
 use super::error::StoreError;
 use super::layout::Store;
-use super::lookup::{Lookup, Tally};
+use super::lookup::Lookup;
 use super::tree::{TREE_HEADER, Tree};
 
 /// What an audit found. `problems` is empty for a healthy store.
@@ -58,27 +58,7 @@ impl Store {
             let problem = match self.get_record(&key) {
                 Err(error) => Some(error.to_string()),
                 Ok(None) => None,
-                Ok(Some(record)) => record
-                    .outputs
-                    .iter()
-                    .map(|(name, digest)| (name.as_str(), digest))
-                    .chain(record.log.iter().map(|d| ("log", d)))
-                    .find_map(|(name, digest)| match self.tally(digest, false) {
-                        Ok(Tally::Complete { bytes }) => record
-                            .output_bytes
-                            .get(name)
-                            .filter(|&&expected| expected != bytes)
-                            .map(|expected| {
-                                format!("`{name}` holds {bytes} bytes, {expected} when recorded")
-                            }),
-                        Ok(Tally::Missing(gone)) => {
-                            Some(format!("`{name}`: object {gone} is missing"))
-                        }
-                        Ok(Tally::Damaged(bad)) => {
-                            Some(format!("`{name}`: object {bad} is damaged"))
-                        }
-                        Err(error) => Some(error.to_string()),
-                    }),
+                Ok(Some(record)) => self.record_problem(&record, false, repair)?,
             };
             if let Some(problem) = problem {
                 report.problems.push(format!("record {key}: {problem}"));

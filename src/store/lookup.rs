@@ -52,6 +52,22 @@ impl Store {
             }
             Err(error) => return Err(error),
         };
+        match self.record_problem(&record, paranoid, true)? {
+            Some(problem) => self.quarantine_record(key, problem),
+            None => Ok(Lookup::Hit(Box::new(record))),
+        }
+    }
+
+    /// What keeps `record` from serving as a cache hit, if anything: an output (or the log)
+    /// missing, damaged, or not of its recorded size. `paranoid` re-hashes every byte;
+    /// `move_damaged` re-hashes an output whose size changed to move the damaged object aside
+    /// (so that a rebuild can store it again).
+    pub(crate) fn record_problem(
+        &self,
+        record: &NodeRecord,
+        paranoid: bool,
+        move_damaged: bool,
+    ) -> Result<Option<String>, StoreError> {
         let named = record
             .outputs
             .iter()
@@ -73,7 +89,12 @@ impl Store {
                 Tally::Complete { bytes } => match record.output_bytes.get(name) {
                     Some(&expected) if expected != bytes => {
                         // Find (and move aside) the object whose size changed.
-                        match self.tally(digest, true)? {
+                        let found = if move_damaged {
+                            self.tally(digest, true)?
+                        } else {
+                            Tally::Complete { bytes }
+                        };
+                        match found {
                             Tally::Damaged(bad) => Some(format!("{what}: object {bad} is damaged")),
                             _ => Some(format!(
                                 "{what} holds {bytes} bytes, {expected} when recorded"
@@ -85,11 +106,11 @@ impl Store {
                 Tally::Missing(gone) => Some(format!("{what}: object {gone} is missing")),
                 Tally::Damaged(bad) => Some(format!("{what}: object {bad} is damaged")),
             };
-            if let Some(problem) = problem {
-                return self.quarantine_record(key, problem);
+            if problem.is_some() {
+                return Ok(problem);
             }
         }
-        Ok(Lookup::Hit(Box::new(record)))
+        Ok(None)
     }
 
     /// Moves the record of `key` aside.

@@ -112,12 +112,7 @@ impl Store {
     /// Whether every output and the log of `record` are still in the store: a record whose
     /// outputs were lost (a corrupted object moved aside) is not a cache hit.
     pub fn record_is_complete(&self, record: &NodeRecord) -> Result<bool, StoreError> {
-        for digest in record.outputs.values().chain(record.log.iter()) {
-            if !self.is_complete(digest)? {
-                return Ok(false);
-            }
-        }
-        Ok(true)
+        Ok(self.record_problem(record, false, false)?.is_none())
     }
 
     /// The keys of every record in the store, sorted.
