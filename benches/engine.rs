@@ -10,6 +10,12 @@
 //! Run: `cargo bench --bench engine`.
 
 use criterion::Criterion;
+
+/// The allocator of the `gra-repro` binary (src/main.rs), so that both figures measure what
+/// the command does.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use gra_repro::engine::execute::{ExecuteOptions, execute};
 use gra_repro::engine::progress::{Display, ProgressMode};
 use gra_repro::engine::target::{TargetOptions, load_target};

@@ -299,3 +299,72 @@ fn sandbox_none_opts_out_by_name() {
     assert!(outside.exists());
     std::fs::remove_file(&outside).unwrap();
 }
+
+/// A store the user cannot write still serves a run that is wholly cached (with a warning that
+/// the run is not recorded), and a run that must compute fails with the store's path named.
+/// Permissions do not bind root: as root the commands run as `nobody` (uid 65534), for whom
+/// the root-owned store is read-only.
+#[test]
+fn a_read_only_store_serves_a_fully_cached_run() {
+    use std::os::unix::process::CommandExt;
+    let project = words_project();
+    let clean = stdout(&project.run(&["run", "tables/words.toml", "-q"]));
+    let as_root = unsafe { libc::geteuid() } == 0;
+    let store = project.store();
+    let set_mode = |mode: u32, dirs: bool| {
+        let mut stack = vec![store.clone()];
+        while let Some(dir) = stack.pop() {
+            for entry in std::fs::read_dir(&dir).unwrap().flatten() {
+                if entry.file_type().unwrap().is_dir() {
+                    stack.push(entry.path());
+                }
+            }
+            if dirs {
+                std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(mode)).unwrap();
+            }
+        }
+    };
+    let binary = if as_root {
+        // `nobody` must reach the project and the binary: a copy inside the project.
+        std::fs::set_permissions(project.path(), std::fs::Permissions::from_mode(0o755)).unwrap();
+        let copy = project.path().join("gra-repro");
+        std::fs::copy(env!("CARGO_BIN_EXE_gra-repro"), &copy).unwrap();
+        copy
+    } else {
+        set_mode(0o555, true);
+        PathBuf::from(env!("CARGO_BIN_EXE_gra-repro"))
+    };
+    let run = |args: &[&str]| {
+        let mut command = std::process::Command::new(&binary);
+        command
+            .args(args)
+            .current_dir(project.path())
+            .env_remove("GRA_REPRO_STORE")
+            .env("NO_COLOR", "1");
+        if as_root {
+            command.uid(65534).gid(65534);
+        }
+        command.output().expect("the binary runs")
+    };
+    let cached = run(&["run", "tables/words.toml", "-q"]);
+    assert!(cached.status.success(), "{}", stderr(&cached));
+    assert_eq!(stdout(&cached), clean);
+    assert!(
+        stderr(&cached).contains("read-only"),
+        "no warning: {}",
+        stderr(&cached)
+    );
+
+    project.write("data.txt", "one two\n");
+    let computing = run(&["run", "tables/words.toml", "-q"]);
+    assert_eq!(computing.status.code(), Some(1), "{}", stderr(&computing));
+    assert!(stdout(&computing).is_empty(), "{}", stdout(&computing));
+    assert!(
+        stderr(&computing).contains("artifacts"),
+        "the error names the store: {}",
+        stderr(&computing)
+    );
+    if !as_root {
+        set_mode(0o755, true);
+    }
+}

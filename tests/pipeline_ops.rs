@@ -399,11 +399,6 @@ fn bad_inputs_fail_the_node_with_the_input_named() {
     recipe.push_str(TELEOP);
     recipe.push_str(
         r#"
-[node.too_many]
-op = "data.real_dataset"
-in = { episodes = "teleop.episodes", camera = "camera.out" }
-n_real = 5
-
 [node.hands_only]
 op = "source"
 path = "../hands"
@@ -418,14 +413,34 @@ in = { demos = "hands_only.out", robot = "robot.out", camera = "camera.out" }
         "hands/clip/track.json",
         r#"{"fps": 16.0, "handedness": "right", "frames": [null, null]}"#,
     );
-    let output = project.run(&["run", "recipes/pipeline.toml"]);
-    assert_eq!(output.status.code(), Some(1));
+    // More episodes than the teleop node records: found at plan time, before anything runs.
+    project.write(
+        "recipes/too_many.toml",
+        &format!(
+            "{recipe}\n[node.too_many]\nop = \"data.real_dataset\"\nin = {{ episodes = \"teleop.episodes\", camera = \"camera.out\" }}\nn_real = 5\n"
+        ),
+    );
+    let output = project.run(&["run", "recipes/too_many.toml"]);
+    assert_eq!(output.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(
-        stderr.contains("`episodes`: holds 3 episodes but 5 were asked for"),
+        stderr.contains("asks for the first 5 items of input `episodes`")
+            && stderr.contains("records 3"),
         "{stderr}"
     );
     assert!(stderr.contains("lower `n_real`"), "{stderr}");
+    assert!(
+        !project.store().join("v1/nodes").exists()
+            || std::fs::read_dir(project.store().join("v1/nodes"))
+                .unwrap()
+                .next()
+                .is_none(),
+        "nothing ran"
+    );
+
+    let output = project.run(&["run", "recipes/pipeline.toml"]);
+    assert_eq!(output.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("`clip` has no truth.json"), "{stderr}");
     assert!(
         !stderr.contains("scratch"),

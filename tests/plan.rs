@@ -101,3 +101,87 @@ fn every_shipped_recipe_table_and_figure_resolves_at_every_scale() {
     // The shipped methods, ablations, diagnostics, reports, tables and figures.
     assert!(checked >= 3 * 30, "{checked}");
 }
+
+/// A record `run` would not serve plans as a rebuild, saying what is wrong, and `plan` moves
+/// nothing (it only reads).
+#[test]
+fn plan_reports_a_damaged_cached_result_as_a_rebuild() {
+    let project = words_project();
+    let run = project.json(&["run", "--json", "tables/words.toml"]);
+    let node = run["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|n| n["op"] == "report.table")
+        .unwrap();
+    let key = node["key"].as_str().unwrap();
+    let markdown = node["outputs"]["markdown"].as_str().unwrap();
+    let store = project.store();
+    let record = store.join("v1/nodes").join(format!("{key}.json"));
+    let object = store
+        .join("v1/objects")
+        .join(&markdown[..2])
+        .join(&markdown[2..]);
+    let writable = |path: &std::path::Path| {
+        std::fs::set_permissions(path, std::os::unix::fs::PermissionsExt::from_mode(0o644)).unwrap()
+    };
+
+    let reasons_of = |plan: &serde_json::Value| {
+        let nodes = plan["nodes"].as_array().unwrap();
+        let node = nodes.iter().find(|n| n["key"] == key).unwrap();
+        node["reasons"].to_string()
+    };
+
+    std::fs::remove_file(&object).unwrap();
+    let plan = project.json(&["plan", "--json", "tables/words.toml"]);
+    assert_eq!(plan["run"], 1, "{plan}");
+    let reasons = reasons_of(&plan);
+    assert!(
+        reasons.contains("its cached result is damaged") && reasons.contains(markdown),
+        "{reasons}"
+    );
+    assert!(record.exists(), "plan moves nothing aside");
+
+    writable(&record);
+    std::fs::write(&record, b"{ \"key\": ").unwrap();
+    let plan = project.json(&["plan", "--json", "tables/words.toml"]);
+    assert_eq!(plan["run"], 1, "{plan}");
+    let reasons = reasons_of(&plan);
+    assert!(reasons.contains("its record is unreadable"), "{reasons}");
+    assert!(project.run(&["run", "tables/words.toml"]).status.success());
+    assert_eq!(
+        project.json(&["plan", "--json", "tables/words.toml"])["run"],
+        0
+    );
+}
+
+/// Checks that span nodes fail `plan` (exit 2) at the field, before anything is built: more
+/// episodes than the teleop node records, a rest posture of the wrong length for the URDF, a
+/// TCP link the URDF does not have.
+#[test]
+fn cross_node_checks_fail_at_plan_time_at_the_field() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let store = tempfile::tempdir().expect("temp dir");
+    let mut shown = String::new();
+    for set in [
+        "n_real=500",
+        "node.eval.rest_posture_rad=[0.0, 0.1]",
+        "node.eval.tcp_link=\"fr3_hand_tpc\"",
+    ] {
+        let output = std::process::Command::new(env!("CARGO_BIN_EXE_gra-repro"))
+            .args(["-q", "--store"])
+            .arg(store.path())
+            .args(["plan", "recipes/methods/real_only.toml", "--set", set])
+            .current_dir(root)
+            .env_remove("GRA_REPRO_STORE")
+            .env("NO_COLOR", "1")
+            .output()
+            .expect("the binary runs");
+        assert_eq!(output.status.code(), Some(2), "{set}");
+        shown.push_str(&format!(
+            "$ plan recipes/methods/real_only.toml --set {set}\n{}\n",
+            String::from_utf8_lossy(&output.stderr)
+        ));
+    }
+    insta::assert_snapshot!("plan_cross_node_checks", shown);
+}

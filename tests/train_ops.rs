@@ -516,3 +516,205 @@ task = "cube_pad"
     assert_eq!(output.status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("input `trials`"), "{stderr}");
 }
+
+/// The pre-training and Stage 2 of the pipeline above, alone: what the damage test trains.
+fn damage_recipe() -> String {
+    format!(
+        r#"[node.real]
+op = "source"
+path = "../real.gradset"
+[node.stats]
+op = "source"
+path = "../stats.json"
+
+[node.pretrain]
+op = "train.pretrain"
+in = {{ images = "real.out" }}
+model = {MODEL}
+steps = 4
+batch_size = 8
+
+[node.stage2]
+op = "train.stage2"
+in = {{ init = "pretrain.model", real = "real.out", stats = "stats.out" }}
+steps = 4
+batch_size = 8
+"#
+    )
+}
+
+fn object_file(store: &std::path::Path, digest: &str) -> std::path::PathBuf {
+    store
+        .join("v1/objects")
+        .join(&digest[..2])
+        .join(&digest[2..])
+}
+
+/// The nine damage cases of a training's inputs (a bit flipped, the file truncated, the file
+/// deleted; for a file of the model it starts from, for its dataset, and for the model tree's
+/// manifest): the training that would read the damage never runs on it (it fails with the
+/// object named, or the producer is rebuilt first), and the next run trains the model a clean
+/// store trains, bit for bit.
+#[test]
+fn damaged_training_inputs_are_never_trained_on_and_the_next_run_heals() {
+    let project = Project::new();
+    for (name, bytes) in data_files() {
+        std::fs::write(project.path().join(name), bytes).unwrap();
+    }
+    project.write("recipes/damage.toml", &damage_recipe());
+    // A second setting of Stage 2 is what trains on the damaged inputs (the first one is cached).
+    let changed = ["--set", "node.stage2.steps=5"];
+    let reference = run_json(&project, "clean", "recipes/damage.toml");
+    let clean_store = project.path().join("clean");
+    let clean_store = clean_store.to_str().unwrap();
+    let clean_run = project.run(
+        &[
+            &[
+                "--store",
+                clean_store,
+                "-q",
+                "run",
+                "--json",
+                "recipes/damage.toml",
+            ][..],
+            &changed[..],
+        ]
+        .concat(),
+    );
+    assert!(clean_run.status.success());
+    let clean: serde_json::Value = serde_json::from_slice(&clean_run.stdout).unwrap();
+    let stage2_of = |report: &serde_json::Value| {
+        report["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|n| n["op"] == "train.stage2")
+            .map(|n| n["outputs"]["model"].as_str().unwrap().to_string())
+            .unwrap()
+    };
+    let clean_model = stage2_of(&clean);
+
+    let store_dir = project.path().join("damaged");
+    let store_arg = store_dir.to_str().unwrap().to_string();
+    let run = |extra: &[&str]| {
+        project.run(
+            &[
+                &[
+                    "--store",
+                    store_arg.as_str(),
+                    "-q",
+                    "run",
+                    "--json",
+                    "recipes/damage.toml",
+                ][..],
+                extra,
+            ]
+            .concat(),
+        )
+    };
+    type Target = fn(&BTreeMap<String, (String, BTreeMap<String, String>)>, &Store) -> String;
+    let model_file: Target = |nodes, store| {
+        let manifest = &nodes["pretrain"].1["model"];
+        let bytes = store.read(&manifest.parse::<Digest>().unwrap()).unwrap();
+        let tree = gra_repro::store::Tree::from_bytes(&bytes).unwrap();
+        let weights = tree
+            .entries
+            .iter()
+            .find(|e| e.name.ends_with(".safetensors"))
+            .expect("a weights file in the model tree");
+        weights.digest.to_string()
+    };
+    let dataset: Target = |nodes, _| nodes["real"].1["out"].clone();
+    let manifest: Target = |nodes, _| nodes["pretrain"].1["model"].clone();
+    let targets: [(&str, Target); 3] = [
+        ("a file of the initial model", model_file),
+        ("the dataset", dataset),
+        ("the model tree's manifest", manifest),
+    ];
+    type Damage = fn(&std::path::Path);
+    let damages: [(&str, Damage); 3] = [
+        ("flip a bit of", |path| {
+            let mut bytes = std::fs::read(path).unwrap();
+            let middle = bytes.len() / 2;
+            bytes[middle] ^= 0x10;
+            std::fs::write(path, bytes).unwrap();
+        }),
+        ("truncate", |path| {
+            let bytes = std::fs::read(path).unwrap();
+            std::fs::write(path, &bytes[..bytes.len() / 2]).unwrap();
+        }),
+        ("delete", |path| std::fs::remove_file(path).unwrap()),
+    ];
+    for (what, target) in targets {
+        for (how, damage) in damages {
+            let case = format!("{how} {what}");
+            let _ = std::fs::remove_dir_all(&store_dir);
+            let built = run(&[]);
+            assert!(
+                built.status.success(),
+                "{case}: {}",
+                String::from_utf8_lossy(&built.stderr)
+            );
+            let nodes = run_json(&project, "damaged", "recipes/damage.toml");
+            let outputs = |nodes: &BTreeMap<String, (String, BTreeMap<String, String>)>| {
+                nodes
+                    .iter()
+                    .map(|(label, (_, out))| (label.clone(), out.clone()))
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(
+                outputs(&nodes),
+                outputs(&reference),
+                "{case}: the store builds as a clean one"
+            );
+            let store = Store::open(&store_dir).unwrap();
+            let digest = target(&nodes, &store);
+            drop(store);
+            let path = object_file(&store_dir, &digest);
+            std::fs::set_permissions(&path, std::os::unix::fs::PermissionsExt::from_mode(0o644))
+                .unwrap();
+            damage(&path);
+
+            let first = run(&changed);
+            let stderr = String::from_utf8_lossy(&first.stderr).into_owned();
+            eprintln!(
+                "{case}: {}",
+                if first.status.success() {
+                    "rebuilt before the training"
+                } else {
+                    "the training failed, naming the object"
+                }
+            );
+            if first.status.success() {
+                // The damage was found before the training ran, and its producer rebuilt.
+                assert!(
+                    stderr.contains("cannot be used"),
+                    "{case}: no warning:\n{stderr}"
+                );
+                let report: serde_json::Value = serde_json::from_slice(&first.stdout).unwrap();
+                assert_eq!(
+                    stage2_of(&report),
+                    clean_model,
+                    "{case}: trained on the damage"
+                );
+            } else {
+                assert!(
+                    stderr.contains("corrupted") && stderr.contains(&digest),
+                    "{case}: the failure does not name the damaged object:\n{stderr}"
+                );
+            }
+            let second = run(&changed);
+            assert!(
+                second.status.success(),
+                "{case}: the next run does not heal:\n{}",
+                String::from_utf8_lossy(&second.stderr)
+            );
+            let report: serde_json::Value = serde_json::from_slice(&second.stdout).unwrap();
+            assert_eq!(
+                stage2_of(&report),
+                clean_model,
+                "{case}: a model other than the clean one"
+            );
+        }
+    }
+}

@@ -6,7 +6,9 @@
 //! (damaged, deleted) fails with exit 1; the read moved the object aside, so the next run
 //! rebuilds it. `--paranoid` re-hashes every object a cache hit names.
 
-use super::common::{CommandResult, Failure, display, load, open_store, print_json, store_failure};
+use super::common::{
+    CommandResult, Failure, display, json_text, load, open_store, print_data, store_failure,
+};
 use super::{Cli, ResolveArgs};
 use crate::engine::execute::{ExecuteOptions, Execution, NodeStatus, execute, format_duration};
 use crate::engine::plan::remember_labels;
@@ -42,12 +44,27 @@ pub fn run(
     );
     // A run served wholly from the cache only reads; on a read-only store it is not recorded.
     let only_read = execution.executed() == 0 && execution.failed() == 0;
-    let bookkeeping = remember_labels(&target.graph, &execution.results, &store).and_then(|()| {
-        store.record_run(&RunRecord {
-            id: run_id(),
-            target: crate::recipe::sources::display_path(file),
-            keys: execution.results.iter().filter_map(|r| r.key).collect(),
-        })
+    // The labels and the run record are written while the result is rendered (both only
+    // read and write the store's metadata); the result is printed once they are in.
+    let (bookkeeping, rendered) = std::thread::scope(|scope| {
+        let bookkeeping = scope.spawn(|| {
+            remember_labels(&target.graph, &execution.results, &store).and_then(|()| {
+                store.record_run(&RunRecord {
+                    id: run_id(),
+                    target: crate::recipe::sources::display_path(file),
+                    keys: execution.results.iter().filter_map(|r| r.key).collect(),
+                })
+            })
+        });
+        let rendered = if json {
+            json_report(&target, &execution, &store).map(|report| json_text(&report))
+        } else {
+            render_result(&target, &execution, &store)
+        };
+        (
+            bookkeeping.join().expect("the run's bookkeeping panicked"),
+            rendered,
+        )
     });
     match bookkeeping {
         Err(error) if only_read && error.is_read_only() => {
@@ -57,11 +74,7 @@ pub fn run(
     }
     let elapsed = started.elapsed().as_secs_f64();
     let failures = failure_report(&target, &execution);
-    if json {
-        print_json(&json_report(&target, &execution, &store)?);
-    } else {
-        print_result(&target, &execution, &store)?;
-    }
+    print_data(&rendered?);
     if !cli.quiet && !json {
         eprintln!(
             "executed {}, cached {}, failed {}, skipped {} in {}",
@@ -72,6 +85,10 @@ pub fn run(
             format_duration(elapsed)
         );
     }
+    // The process ends after this command: freeing a large graph and its results node by
+    // node would only delay the exit (a tenth of a cached 1,000-node run).
+    std::mem::forget(target);
+    std::mem::forget(execution);
     match failures {
         Some(message) => Err(Failure::Failed(message)),
         None => Ok(ExitCode::SUCCESS),
@@ -147,11 +164,14 @@ fn read_text(
     })
 }
 
-fn print_result(target: &Target, execution: &Execution, store: &Store) -> Result<(), Failure> {
+/// What `run` prints: the table's Markdown, or each sink's outputs (small JSON ones inline).
+fn render_result(target: &Target, execution: &Execution, store: &Store) -> Result<String, Failure> {
+    use std::fmt::Write;
+    let mut text = String::new();
     match &target.kind {
         TargetKind::Table { report, .. } => {
             if let Some(markdown) = read_text(store, execution, *report, "markdown")? {
-                print!("{markdown}");
+                text = markdown;
             }
         }
         TargetKind::Recipe { .. } => {
@@ -161,20 +181,20 @@ fn print_result(target: &Target, execution: &Execution, store: &Store) -> Result
                 if result.outputs.is_empty() {
                     continue;
                 }
-                println!("{}", node.label());
+                let _ = writeln!(text, "{}", node.label());
                 for (name, digest) in &result.outputs {
                     let path = crate::recipe::sources::display_path(&store.object_path(digest));
-                    println!("  {name}: {} {path}", digest.short());
-                    if let Some(text) = small_json(store, digest)? {
-                        for line in text.lines() {
-                            println!("    {line}");
+                    let _ = writeln!(text, "  {name}: {} {path}", digest.short());
+                    if let Some(json) = small_json(store, digest)? {
+                        for line in json.lines() {
+                            let _ = writeln!(text, "    {line}");
                         }
                     }
                 }
             }
         }
     }
-    Ok(())
+    Ok(text)
 }
 
 /// The text of an output that is a small JSON document, to show inline; a damaged object is

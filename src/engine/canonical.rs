@@ -6,38 +6,44 @@ use serde_json::Value;
 
 /// The canonical text of a JSON value.
 pub fn canonical_json(value: &Value) -> String {
-    let mut out = String::new();
+    let mut out = Vec::new();
     write(value, &mut out);
-    out
+    String::from_utf8(out).expect("canonical JSON is UTF-8")
 }
 
-fn write(value: &Value, out: &mut String) {
+/// Appends `text` as a JSON string literal (serde_json's escaping).
+pub fn write_str(text: &str, out: &mut Vec<u8>) {
+    serde_json::to_writer(&mut *out, text).expect("writing to a Vec cannot fail");
+}
+
+/// Appends the canonical text of `value`.
+pub fn write(value: &Value, out: &mut Vec<u8>) {
     match value {
         Value::Object(map) => {
             let mut keys: Vec<&String> = map.keys().collect();
             keys.sort();
-            out.push('{');
+            out.push(b'{');
             for (i, key) in keys.into_iter().enumerate() {
                 if i > 0 {
-                    out.push(',');
+                    out.push(b',');
                 }
-                out.push_str(&Value::String(key.clone()).to_string());
-                out.push(':');
+                write_str(key, out);
+                out.push(b':');
                 write(&map[key], out);
             }
-            out.push('}');
+            out.push(b'}');
         }
         Value::Array(items) => {
-            out.push('[');
+            out.push(b'[');
             for (i, item) in items.iter().enumerate() {
                 if i > 0 {
-                    out.push(',');
+                    out.push(b',');
                 }
                 write(item, out);
             }
-            out.push(']');
+            out.push(b']');
         }
-        scalar => out.push_str(&scalar.to_string()),
+        scalar => serde_json::to_writer(&mut *out, scalar).expect("writing to a Vec cannot fail"),
     }
 }
 
@@ -75,5 +81,27 @@ mod tests {
         let b: Value = serde_json::from_str(r#"{"a":"s","b":[1,{"x":1.5,"y":2}]}"#).unwrap();
         assert_eq!(canonical_json(&a), canonical_json(&b));
         assert_eq!(canonical_json(&a), r#"{"a":"s","b":[1,{"x":1.5,"y":2}]}"#);
+    }
+
+    #[test]
+    fn scalars_and_keys_are_written_as_serde_json_writes_them() {
+        let text = r#"{"é\"\n\u0001": [0.1, -0.0, 1e-7, 1e300, 18446744073709551615, -9223372036854775808, null, true, false, "\t\u2028"]}"#;
+        let value: Value = serde_json::from_str(text).unwrap();
+        let Value::Object(map) = &value else {
+            unreachable!()
+        };
+        let (key, items) = map.iter().next().unwrap();
+        let expected = format!(
+            "{{{}:[{}]}}",
+            Value::String(key.clone()),
+            items
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(Value::to_string)
+                .collect::<Vec<_>>()
+                .join(",")
+        );
+        assert_eq!(canonical_json(&value), expected);
     }
 }

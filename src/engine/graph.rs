@@ -6,8 +6,7 @@
 //! the same id and become one node. Its *key* (see [`super::key`]) replaces input ids by input
 //! content digests and is only known once the inputs are built.
 
-use super::canonical::canonical_json;
-use super::op::{Determinism, Op, PrepareContext, Prepared};
+use super::op::{Determinism, Op, PrepareContext, Prepared, Producer};
 use super::registry::Registry;
 use crate::recipe::recipe_file::RecipeSpec;
 use crate::recipe::sources::Sources;
@@ -37,6 +36,10 @@ pub struct GraphNode {
     pub determinism: Determinism,
     /// Every place this node stands for, e.g. `tables/main.toml › GRA › cube_pad › stage2`.
     pub labels: Vec<String>,
+    /// How many items (episodes, demos) each output will hold, where the op says.
+    pub output_items: BTreeMap<String, usize>,
+    /// The canonical JSON of `params`, computed once: every id and key hashes it.
+    params_canonical: String,
 }
 
 impl GraphNode {
@@ -50,6 +53,7 @@ impl GraphNode {
     ) -> Self {
         Self {
             id: Digest([0; 32]),
+            params_canonical: super::key::params_canonical(&prepared.key_params),
             op: op.name(),
             op_version: op.version(),
             fingerprint: op.fingerprint(),
@@ -59,8 +63,14 @@ impl GraphNode {
             inputs,
             outputs: prepared.signature.outputs,
             determinism: prepared.determinism,
+            output_items: prepared.output_items,
             labels: vec![label],
         }
+    }
+
+    /// The canonical JSON text of the key parameters.
+    pub fn params_canonical(&self) -> &str {
+        &self.params_canonical
     }
 
     /// The first label: the name to show.
@@ -126,24 +136,15 @@ impl Graph {
 }
 
 fn structural_id(node: &GraphNode, nodes: &[GraphNode]) -> Digest {
-    let inputs: serde_json::Map<String, serde_json::Value> = node
-        .inputs
-        .iter()
-        .map(|(name, (producer, output))| {
+    super::key::identity_digest(
+        node,
+        node.inputs.iter().map(|(name, (producer, output))| {
             (
-                name.clone(),
-                serde_json::json!([nodes[*producer].id.to_string(), output]),
+                name.as_str(),
+                (nodes[*producer].id.to_string(), output.as_str()),
             )
-        })
-        .collect();
-    let identity = serde_json::json!({
-        "op": node.op,
-        "op_version": node.op_version,
-        "fingerprint": node.fingerprint,
-        "params": node.params,
-        "inputs": inputs,
-    });
-    crate::store::hash_bytes(canonical_json(&identity).as_bytes())
+        }),
+    )
 }
 
 /// Adds a resolved recipe's nodes to a graph.
@@ -183,12 +184,10 @@ impl<'a> GraphBuilder<'a> {
                         .or_else(|| Some("`gra-repro ops` lists the ops".to_string())),
                 ));
             };
-            let fields_item = Item {
-                value: Value::Table(spec.fields.clone()),
-                span: spec.name_span,
-            };
-            let params = fields_item
+            let params = spec
+                .fields
                 .to_json()
+                .map(serde_json::Value::Object)
                 .map_err(|e| Diagnostic::at(self.sources, e.span, e.message))?;
             let mut context_dirs = PrepareContext::default();
             for (field, entry) in &spec.fields.entries {
@@ -202,6 +201,10 @@ impl<'a> GraphBuilder<'a> {
                 context_dirs.field_dirs.insert(field.clone(), dir);
             }
             let prepared = op.prepare(&params, &context_dirs).map_err(|e| {
+                let fields_item = Item {
+                    value: Value::Table(spec.fields.clone()),
+                    span: spec.name_span,
+                };
                 self.params_error(spec.name.as_str(), spec.name_span, &fields_item, e)
             })?;
             for (input, reference) in &spec.inputs {
@@ -256,6 +259,29 @@ impl<'a> GraphBuilder<'a> {
                 }
                 inputs.insert(input.clone(), (producer, reference.output.clone()));
             }
+            let producers: BTreeMap<String, Producer<'_>> = inputs
+                .iter()
+                .map(|(input, (producer, output))| {
+                    let node = &self.graph.nodes[*producer];
+                    let producer = Producer {
+                        op: node.op,
+                        label: node.label(),
+                        output,
+                        items: node.output_items.get(output.as_str()).copied(),
+                        params: &node.run_params,
+                        local: &node.local,
+                    };
+                    (input.clone(), producer)
+                })
+                .collect();
+            op.check_inputs(&prepared.run_params, &producers)
+                .map_err(|e| {
+                    let fields_item = Item {
+                        value: Value::Table(spec.fields.clone()),
+                        span: spec.name_span,
+                    };
+                    self.params_error(spec.name.as_str(), spec.name_span, &fields_item, e)
+                })?;
             let index = self.graph.insert(GraphNode::new(
                 op,
                 prepared,

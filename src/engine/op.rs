@@ -77,6 +77,8 @@ pub struct Prepared {
     /// Data the run needs that must not enter the key, e.g. a source's absolute path.
     pub local: serde_json::Value,
     pub determinism: Determinism,
+    /// How many items (episodes, demos) an output will hold, where the parameters say.
+    pub output_items: BTreeMap<String, usize>,
 }
 
 /// A parameter problem, placed at a path inside the node's fields.
@@ -139,6 +141,23 @@ impl<E: std::error::Error> From<E> for OpError {
     }
 }
 
+/// What a node knows at plan time of the node that feeds one of its inputs, for checks that
+/// span nodes (an episode count against the recording's, a joint vector against the URDF).
+#[derive(Clone, Copy, Debug)]
+pub struct Producer<'a> {
+    pub op: &'static str,
+    /// The node's label, for messages.
+    pub label: &'a str,
+    /// The output this input takes.
+    pub output: &'a str,
+    /// How many items (episodes, demos) that output will hold, if its op says.
+    pub items: Option<usize>,
+    /// The producer's typed parameters, as its `run` reads them.
+    pub params: &'a serde_json::Value,
+    /// Its run data outside the key (a `source`'s absolute path).
+    pub local: &'a serde_json::Value,
+}
+
 /// The engine's view of an op.
 pub trait Op: Send + Sync + 'static {
     fn name(&self) -> &'static str;
@@ -154,6 +173,12 @@ pub trait Op: Send + Sync + 'static {
         params: &serde_json::Value,
         context: &PrepareContext,
     ) -> Result<Prepared, ParamsError>;
+    /// Checks against the nodes that feed this one, once they are known (plan time).
+    fn check_inputs(
+        &self,
+        run_params: &serde_json::Value,
+        inputs: &BTreeMap<String, Producer<'_>>,
+    ) -> Result<(), ParamsError>;
     fn run(&self, context: &mut RunContext<'_>) -> Result<(), OpError>;
 }
 
@@ -179,6 +204,22 @@ pub trait TypedOp: Send + Sync + 'static {
     /// The parameters that enter the key; all of them by default.
     fn key_params(params: &Self::Params, _local: &serde_json::Value) -> serde_json::Value {
         serde_json::to_value(params).expect("parameters serialize")
+    }
+    /// How many items (episodes, demos) each output will hold, where the parameters fix it:
+    /// what consumers check their own counts against at plan time.
+    fn output_items(_params: &Self::Params) -> BTreeMap<String, usize> {
+        BTreeMap::new()
+    }
+    /// Whether [`TypedOp::check_inputs`] checks anything (the others skip re-reading their
+    /// parameters at plan time).
+    const CHECKS_INPUTS: bool = false;
+    /// Checks that span nodes, at plan time, given the producer of each connected input (so
+    /// that `n_real` above the recorded episodes fails `plan`, not a run an hour in).
+    fn check_inputs(
+        _params: &Self::Params,
+        _inputs: &BTreeMap<String, Producer<'_>>,
+    ) -> Result<(), ParamsError> {
+        Ok(())
     }
     fn run(params: &Self::Params, context: &mut RunContext<'_>) -> Result<(), OpError>;
 }
@@ -226,7 +267,24 @@ impl<T: TypedOp> Op for Typed<T> {
             run_params: serde_json::to_value(&typed).expect("parameters serialize"),
             local,
             determinism: T::determinism(&typed),
+            output_items: T::output_items(&typed),
         })
+    }
+    fn check_inputs(
+        &self,
+        run_params: &serde_json::Value,
+        inputs: &BTreeMap<String, Producer<'_>>,
+    ) -> Result<(), ParamsError> {
+        if !T::CHECKS_INPUTS {
+            return Ok(());
+        }
+        let typed: T::Params =
+            serde_json::from_value(run_params.clone()).map_err(|e| ParamsError {
+                path: Vec::new(),
+                message: format!("the checked parameters no longer parse: {e}"),
+                hint: None,
+            })?;
+        T::check_inputs(&typed, inputs)
     }
     fn run(&self, context: &mut RunContext<'_>) -> Result<(), OpError> {
         let typed: T::Params = serde_json::from_value(context.params.clone())

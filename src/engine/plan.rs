@@ -55,19 +55,32 @@ pub fn plan(graph: &Graph, store: &Store) -> Result<Vec<PlanEntry>, StoreError> 
             continue;
         }
         let key = node_key(node, &inputs);
-        if let Some(record) = store.get_record(&key)? {
-            entries.push(PlanEntry {
-                index,
-                cached: true,
-                key: Some(key),
-                reasons: Vec::new(),
-                outputs: record.outputs,
-            });
-            continue;
-        }
-        let reasons = match &previous {
-            None => vec!["never built".to_string()],
-            Some(previous) => {
+        // A record that `run` would not serve (unreadable, or an output missing or resized)
+        // plans as a rebuild, with what is wrong, as `run` will treat it.
+        let damaged = match store.get_record(&key) {
+            Ok(Some(record)) => match store.record_problem(&record, false, false)? {
+                None => {
+                    entries.push(PlanEntry {
+                        index,
+                        cached: true,
+                        key: Some(key),
+                        reasons: Vec::new(),
+                        outputs: record.outputs,
+                    });
+                    continue;
+                }
+                Some(problem) => Some(format!("its cached result is damaged ({problem})")),
+            },
+            Ok(None) => None,
+            Err(StoreError::CorruptRecord { reason, .. }) => {
+                Some(format!("its record is unreadable ({reason})"))
+            }
+            Err(error) => return Err(error),
+        };
+        let reasons = match (&previous, damaged) {
+            (_, Some(damaged)) => vec![damaged],
+            (None, None) => vec!["never built".to_string()],
+            (Some(previous), None) => {
                 let mut reasons = own_changes(node, previous, Some(&inputs));
                 if reasons.is_empty() {
                     reasons.push("its last build is no longer in the store".to_string());
@@ -92,8 +105,9 @@ fn previous_record<'a>(
     labels: impl Iterator<Item = &'a str>,
 ) -> Result<Option<NodeRecord>, StoreError> {
     for label in labels {
+        // An unreadable previous record only means nothing to compare with.
         if let Some(key) = store.get_label(label)?
-            && let Some(record) = store.get_record(&key)?
+            && let Ok(Some(record)) = store.get_record(&key)
         {
             return Ok(Some(record));
         }
@@ -150,14 +164,31 @@ pub fn remember_labels(
     results: &[super::execute::NodeResult],
     store: &Store,
 ) -> Result<(), StoreError> {
-    for (node, result) in graph.nodes.iter().zip(results) {
-        if let (Some(key), NodeStatus::Cached | NodeStatus::Executed { .. }) =
-            (result.key, &result.status)
-        {
-            for label in &node.labels {
-                store.put_label(label, &key)?;
-            }
-        }
-    }
-    Ok(())
+    let entries: Vec<(&str, Digest)> = graph
+        .nodes
+        .iter()
+        .zip(results)
+        .filter_map(|(node, result)| match (result.key, &result.status) {
+            (Some(key), NodeStatus::Cached | NodeStatus::Executed { .. }) => Some((node, key)),
+            _ => None,
+        })
+        .flat_map(|(node, key)| node.labels.iter().map(move |label| (label.as_str(), key)))
+        .collect();
+    // Each label is a file read (and, if it changed, written): spread over the cores.
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let chunk = entries.len().div_ceil(threads).max(64);
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = entries
+            .chunks(chunk)
+            .map(|part| {
+                scope.spawn(move || {
+                    part.iter()
+                        .try_for_each(|(label, key)| store.put_label(label, key))
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .try_for_each(|handle| handle.join().expect("a label writer panicked"))
+    })
 }

@@ -7,6 +7,7 @@ pub mod eval;
 pub mod exec;
 pub mod geometry;
 pub mod model_tree;
+pub mod plan_checks;
 pub mod reduce_success;
 pub mod report_preservation_figure;
 pub mod report_stage1_overlays;

@@ -62,7 +62,7 @@ pub fn load_recipe(
     referenced_at: Option<Span>,
     options: &LoadOptions,
 ) -> Result<RecipeSpec, Diagnostic> {
-    let (table, file) = load_with_extends(sources, path, referenced_at)?;
+    let (mut table, file) = load_with_extends(sources, path, referenced_at)?;
     for (key, entry) in &table.entries {
         if !RECIPE_KEYS.contains(&key.as_str()) {
             return Err(Diagnostic::at(
@@ -82,14 +82,8 @@ pub fn load_recipe(
         Some(entry) => Some(expect_string(sources, &entry.item, "description")?.to_string()),
         None => None,
     };
-    let mut params = match table.get("params") {
-        Some(entry) => expect_table(sources, &entry.item, "params")?.clone(),
-        None => Table::default(),
-    };
-    let mut nodes_table = match table.get("node") {
-        Some(entry) => expect_table(sources, &entry.item, "node")?.clone(),
-        None => Table::default(),
-    };
+    let mut params = take_table(sources, &mut table, "params")?;
+    let mut nodes_table = take_table(sources, &mut table, "node")?;
     let mut scale = load_scale(sources, path, options.scale.as_deref())?;
 
     for o in &options.overrides {
@@ -330,6 +324,23 @@ fn resolve_node(
         inputs,
         fields,
     })
+}
+
+/// Moves the table under `key` out of `table` (an empty one if absent).
+fn take_table(sources: &Sources, table: &mut Table, key: &str) -> Result<Table, Diagnostic> {
+    match table.entries.remove(key) {
+        None => Ok(Table::default()),
+        Some(Entry {
+            item:
+                Item {
+                    value: Value::Table(inner),
+                    ..
+                },
+            ..
+        }) => Ok(inner),
+        Some(entry) => Err(expect_table(sources, &entry.item, key)
+            .expect_err("a value that is not a table is refused")),
+    }
 }
 
 pub(crate) fn expect_table<'a>(

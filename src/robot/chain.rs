@@ -61,6 +61,7 @@ impl Robot {
             tail: Isometry3::identity(),
         };
         let mut pending = Isometry3::identity();
+        let mut variable_of: std::collections::BTreeMap<usize, usize> = Default::default();
         for &j in &path {
             let joint = &self.joints[j];
             pending *= joint.origin;
@@ -71,15 +72,12 @@ impl Robot {
                 Some(m) => (m.master, m.multiplier, m.offset),
                 None => (j, 1.0, 0.0),
             };
-            let variable = match chain.variable_joints.iter().position(|&v| v == driver) {
-                Some(v) => v,
-                None => {
-                    chain.variable_joints.push(driver);
-                    chain.variable_names.push(self.joints[driver].name.clone());
-                    chain.limits.push(self.joints[driver].limits);
-                    chain.variable_joints.len() - 1
-                }
-            };
+            let variable = *variable_of.entry(driver).or_insert_with(|| {
+                chain.variable_joints.push(driver);
+                chain.variable_names.push(self.joints[driver].name.clone());
+                chain.limits.push(self.joints[driver].limits);
+                chain.variable_joints.len() - 1
+            });
             chain.steps.push(Step {
                 before: pending,
                 kind: joint.kind,

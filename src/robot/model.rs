@@ -149,16 +149,18 @@ impl Robot {
 
         // Topological order: breadth-first from the root, siblings in URDF order. Links never
         // reached lie on a cycle (each has one parent, none reaches the root).
+        let mut children: Vec<Vec<usize>> = vec![Vec::new(); links.len()];
+        for (j, joint) in urdf.joints.iter().enumerate() {
+            children[link_index[joint.parent.link.as_str()]].push(j);
+        }
         let mut order: Vec<usize> = Vec::with_capacity(urdf.joints.len());
         let mut frontier = vec![root_link];
         while !frontier.is_empty() {
             let mut next = Vec::new();
             for &link in &frontier {
-                for (j, joint) in urdf.joints.iter().enumerate() {
-                    if link_index[joint.parent.link.as_str()] == link {
-                        order.push(j);
-                        next.push(link_index[joint.child.link.as_str()]);
-                    }
+                for &j in &children[link] {
+                    order.push(j);
+                    next.push(link_index[urdf.joints[j].child.link.as_str()]);
                 }
             }
             frontier = next;
@@ -188,6 +190,12 @@ impl Robot {
             joints.push(convert_joint(&urdf.joints[j], &link_index)?);
         }
         // Mimics refer to joints by name; resolve to the new (topological) indices.
+        let joint_index: BTreeMap<&str, usize> = urdf
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(j, joint)| (joint.name.as_str(), j))
+            .collect();
         for (position, &j) in order.iter().enumerate() {
             let source = &urdf.joints[j];
             if let Some(mimic) = &source.mimic {
@@ -196,10 +204,8 @@ impl Robot {
                     master: mimic.joint.clone(),
                     detail: detail.to_string(),
                 };
-                let master_old = urdf
-                    .joints
-                    .iter()
-                    .position(|other| other.name == mimic.joint)
+                let master_old = *joint_index
+                    .get(mimic.joint.as_str())
                     .ok_or_else(|| invalid("no joint has that name"))?;
                 let master_source = &urdf.joints[master_old];
                 if master_source.mimic.is_some() {
@@ -278,19 +284,34 @@ impl Robot {
         if let Some(link) = self.links.iter().find(|l| l.name.ends_with("tcp")) {
             return &link.name;
         }
-        let depth = |mut link: usize| {
-            let mut movable = 0;
-            while let Some(j) = self.parent_joint[link] {
-                movable += usize::from(self.joints[j].kind.is_movable());
-                link = self.joints[j].parent_link;
-            }
-            movable
-        };
+        // Movable joints above each link, each link's count found once (linear in the links,
+        // however deep the tree).
+        let mut depth: Vec<Option<usize>> = vec![None; self.links.len()];
+        depth[self.root_link] = Some(0);
         let mut best = (self.root_link, 0);
-        for link in 0..self.links.len() {
-            let d = depth(link);
+        let mut path = Vec::new();
+        for start in 0..self.links.len() {
+            let mut link = start;
+            let mut known = depth[link];
+            while known.is_none() {
+                let Some(j) = self.parent_joint[link] else {
+                    known = Some(0);
+                    break;
+                };
+                path.push(link);
+                link = self.joints[j].parent_link;
+                known = depth[link];
+            }
+            let mut d = known.unwrap_or(0);
+            for &below in path.iter().rev() {
+                let j = self.parent_joint[below].expect("links on the path have a parent");
+                d += usize::from(self.joints[j].kind.is_movable());
+                depth[below] = Some(d);
+            }
+            path.clear();
+            let d = depth[start].unwrap_or(0);
             if d > best.1 {
-                best = (link, d);
+                best = (start, d);
             }
         }
         &self.links[best.0].name

@@ -6,13 +6,14 @@
 
 use crate::artifact_formats::episode_tree::read_episode_tree;
 use crate::artifact_formats::sources::camera_from_bytes;
-use crate::engine::op::{OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::op::{OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
 use crate::episode::{
     ChunkParams, NormalizationParams, ReadOptions, RealDatasetParams, build_real_dataset,
 };
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
 #[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -69,6 +70,15 @@ impl TypedOp for RealDataset {
 
     fn signature(_params: &Params) -> Signature {
         Signature::new(&["episodes", "camera"], &["dataset", "stats"])
+    }
+
+    const CHECKS_INPUTS: bool = true;
+
+    fn check_inputs(
+        params: &Params,
+        inputs: &BTreeMap<String, Producer<'_>>,
+    ) -> Result<(), ParamsError> {
+        crate::ops::plan_checks::at_most_recorded(params.n_real, "n_real", "episodes", inputs)
     }
 
     fn check(params: &Params, _context: &PrepareContext) -> Result<serde_json::Value, ParamsError> {

@@ -6,7 +6,9 @@
 //! the grasp point for simulated trials) and `trials` (the per-trial log: outcome, which names
 //! the failure reason, steps, seed, closest approach).
 
-use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::op::{
+    Determinism, OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp,
+};
 use crate::engine::run_context::RunContext;
 use crate::ops::model_tree::{read_model, stats_or};
 use crate::policy::TrainedPolicy;
@@ -21,6 +23,7 @@ use crate::world::task::Task;
 use crate::world::urdf_arm::UrdfArm;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::sync::Arc;
 
 /// Where the actions come from.
@@ -149,6 +152,28 @@ impl TypedOp for ClosedLoop {
                 Signature::new(&["trials"], &outputs).with_optional(&["robot", "camera"])
             }
         }
+    }
+
+    const CHECKS_INPUTS: bool = true;
+
+    /// The TCP link and the rest posture against the URDF a `source` node feeds in.
+    fn check_inputs(
+        params: &ClosedLoopParams,
+        inputs: &BTreeMap<String, Producer<'_>>,
+    ) -> Result<(), ParamsError> {
+        let Some(robot) = crate::ops::plan_checks::source_robot("robot", inputs) else {
+            return Ok(());
+        };
+        let rest = params
+            .rest_posture_rad
+            .as_deref()
+            .unwrap_or(&crate::robot::FRANKA_READY_POSE);
+        crate::ops::plan_checks::check_chain(
+            &*robot?,
+            &params.tcp_link,
+            "tcp_link",
+            Some((rest, "rest_posture_rad")),
+        )
     }
 
     fn determinism(params: &ClosedLoopParams) -> Determinism {

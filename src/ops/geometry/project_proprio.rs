@@ -5,13 +5,14 @@
 use crate::artifact_formats::episode_tree::read_episode_tree;
 use crate::artifact_formats::sources::camera_from_bytes;
 use crate::artifact_formats::waypoint_tree::{WaypointRecord, write_waypoint_record};
-use crate::engine::op::{OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::op::{OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
 use crate::episode::ReadOptions;
 use crate::geometry::waypoints_from_poses;
 use nalgebra::Isometry3;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
 #[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -45,6 +46,15 @@ impl TypedOp for ProjectProprio {
 
     fn signature(_params: &Params) -> Signature {
         Signature::new(&["episodes", "camera"], &["waypoints"])
+    }
+
+    const CHECKS_INPUTS: bool = true;
+
+    fn check_inputs(
+        params: &Params,
+        inputs: &BTreeMap<String, Producer<'_>>,
+    ) -> Result<(), ParamsError> {
+        crate::ops::plan_checks::at_most_recorded(params.n_real, "n_real", "episodes", inputs)
     }
 
     fn check(params: &Params, _context: &PrepareContext) -> Result<serde_json::Value, ParamsError> {

@@ -14,6 +14,7 @@ use crate::world::scene::SceneParams;
 use crate::world::task::Task;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
 #[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -78,6 +79,10 @@ impl TypedOp for HumanDemos {
 
     fn signature(_params: &Params) -> Signature {
         Signature::new(&["robot", "camera"], &["demos"])
+    }
+
+    fn output_items(params: &Params) -> BTreeMap<String, usize> {
+        BTreeMap::from([("demos".to_string(), params.demos)])
     }
 
     fn check(params: &Params, _context: &PrepareContext) -> Result<serde_json::Value, ParamsError> {

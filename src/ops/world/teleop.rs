@@ -3,9 +3,10 @@
 
 use crate::artifact_formats::episode_tree::write_episode_file;
 use crate::artifact_formats::sources::{arm_from_urdf, camera_from_bytes, robot_from_bytes};
-use crate::engine::op::{OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::op::{OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
 use crate::episode::WriterOptions;
+use crate::ops::plan_checks;
 use crate::world::arm::ArmKinematics;
 use crate::world::operator::OperatorParams;
 use crate::world::render::Renderer;
@@ -15,6 +16,7 @@ use crate::world::task::Task;
 use crate::world::teleop::{TeleopParams, record_episode};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::sync::Arc;
 
 #[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
@@ -79,6 +81,29 @@ impl TypedOp for Teleop {
 
     fn signature(_params: &Params) -> Signature {
         Signature::new(&["robot", "camera"], &["episodes"])
+    }
+
+    fn output_items(params: &Params) -> BTreeMap<String, usize> {
+        BTreeMap::from([("episodes".to_string(), params.episodes)])
+    }
+
+    const CHECKS_INPUTS: bool = true;
+
+    fn check_inputs(
+        params: &Params,
+        inputs: &BTreeMap<String, Producer<'_>>,
+    ) -> Result<(), ParamsError> {
+        match plan_checks::source_robot("robot", inputs) {
+            Some(robot) => {
+                let robot = robot?;
+                let tip = params
+                    .tip_link
+                    .as_deref()
+                    .unwrap_or_else(|| robot.default_tip_link());
+                plan_checks::check_chain(&robot, tip, "tip_link", None)
+            }
+            None => Ok(()),
+        }
     }
 
     fn check(params: &Params, _context: &PrepareContext) -> Result<serde_json::Value, ParamsError> {
