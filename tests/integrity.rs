@@ -86,6 +86,18 @@ fn damaged_table_objects_and_records_are_never_printed_and_the_next_run_heals() 
     ];
     for (name, damage) in cases {
         damage();
+        let audit = project.run(&["store", "verify"]);
+        assert_eq!(
+            audit.status.code(),
+            Some(1),
+            "{name}: store verify: {}",
+            stdout(&audit)
+        );
+        assert!(
+            stdout(&audit).contains(&markdown) || stdout(&audit).contains(&report_key),
+            "{name}: store verify names neither the object nor the record:\n{}",
+            stdout(&audit)
+        );
         let first = project.run(&["run", "tables/words.toml", "-q"]);
         let printed = stdout(&first);
         assert!(

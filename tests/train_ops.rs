@@ -674,6 +674,17 @@ fn damaged_training_inputs_are_never_trained_on_and_the_next_run_heals() {
             std::fs::set_permissions(&path, std::os::unix::fs::PermissionsExt::from_mode(0o644))
                 .unwrap();
             damage(&path);
+            let audit = project.run(&["--store", store_arg.as_str(), "store", "verify"]);
+            let report = String::from_utf8_lossy(&audit.stdout).into_owned();
+            assert_eq!(
+                audit.status.code(),
+                Some(1),
+                "{case}: store verify:\n{report}"
+            );
+            assert!(
+                report.contains(&digest),
+                "{case}: store verify does not name {digest}:\n{report}"
+            );
 
             let first = run(&changed);
             let stderr = String::from_utf8_lossy(&first.stderr).into_owned();
