@@ -53,7 +53,7 @@ impl GraphNode {
     ) -> Self {
         Self {
             id: Digest([0; 32]),
-            params_canonical: super::key::params_canonical(&prepared.key_params),
+            params_canonical: super::canonical::canonical_json(&prepared.key_params),
             op: op.name(),
             op_version: op.version(),
             fingerprint: op.fingerprint(),
@@ -200,13 +200,15 @@ impl<'a> GraphBuilder<'a> {
                     .unwrap_or_else(|| std::env::current_dir().unwrap_or_default());
                 context_dirs.field_dirs.insert(field.clone(), dir);
             }
-            let prepared = op.prepare(&params, &context_dirs).map_err(|e| {
+            // A parameter error placed in the node's fields (built only when there is one).
+            let located = |e| {
                 let fields_item = Item {
                     value: Value::Table(spec.fields.clone()),
                     span: spec.name_span,
                 };
                 self.params_error(spec.name.as_str(), spec.name_span, &fields_item, e)
-            })?;
+            };
+            let prepared = op.prepare(&params, &context_dirs).map_err(located)?;
             for (input, reference) in &spec.inputs {
                 if !prepared.signature.accepts(input) {
                     let known: Vec<&str> = prepared
@@ -266,22 +268,14 @@ impl<'a> GraphBuilder<'a> {
                     let producer = Producer {
                         op: node.op,
                         label: node.label(),
-                        output,
                         items: node.output_items.get(output.as_str()).copied(),
-                        params: &node.run_params,
                         local: &node.local,
                     };
                     (input.clone(), producer)
                 })
                 .collect();
             op.check_inputs(&prepared.run_params, &producers)
-                .map_err(|e| {
-                    let fields_item = Item {
-                        value: Value::Table(spec.fields.clone()),
-                        span: spec.name_span,
-                    };
-                    self.params_error(spec.name.as_str(), spec.name_span, &fields_item, e)
-                })?;
+                .map_err(located)?;
             let index = self.graph.insert(GraphNode::new(
                 op,
                 prepared,

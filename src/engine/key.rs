@@ -2,7 +2,7 @@
 //! parameters, the content digest of every input). A rebuilt input with identical bytes
 //! leaves every downstream key as it was (early cutoff).
 
-use super::canonical::{canonical_json, write_str};
+use super::canonical::write_str;
 use super::graph::GraphNode;
 use crate::store::{Digest, hash_bytes};
 use serde::Serialize;
@@ -19,9 +19,10 @@ pub fn node_key(node: &GraphNode, inputs: &BTreeMap<String, Digest>) -> Digest {
 }
 
 /// blake3 over the canonical JSON of `{fingerprint, inputs, op, op_version, params}`, the
-/// inputs given in name order: byte for byte what [`canonical_json`] makes of that object,
-/// written directly from the node's canonical parameters (computed once per node) instead of
-/// building and sorting a JSON value for every hash. Used for keys and for structural ids.
+/// inputs given in name order: byte for byte what [`super::canonical::canonical_json`] makes
+/// of that object, written directly from the node's canonical parameters (computed once per
+/// node) instead of building and sorting a JSON value for every hash. Used for keys and for
+/// structural ids.
 pub(super) fn identity_digest<'a, V: Serialize>(
     node: &GraphNode,
     inputs: impl Iterator<Item = (&'a str, V)>,
@@ -47,14 +48,10 @@ pub(super) fn identity_digest<'a, V: Serialize>(
     hash_bytes(&out)
 }
 
-/// The canonical text of a node's key parameters (what [`GraphNode::new`] stores).
-pub(super) fn params_canonical(params: &serde_json::Value) -> String {
-    canonical_json(params)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::engine::canonical::canonical_json;
     use crate::engine::graph::Graph;
 
     /// The identity written directly must hash exactly as the canonical JSON of the object

@@ -148,12 +148,8 @@ pub struct Producer<'a> {
     pub op: &'static str,
     /// The node's label, for messages.
     pub label: &'a str,
-    /// The output this input takes.
-    pub output: &'a str,
-    /// How many items (episodes, demos) that output will hold, if its op says.
+    /// How many items (episodes, demos) the output this input takes will hold, if its op says.
     pub items: Option<usize>,
-    /// The producer's typed parameters, as its `run` reads them.
-    pub params: &'a serde_json::Value,
     /// Its run data outside the key (a `source`'s absolute path).
     pub local: &'a serde_json::Value,
 }

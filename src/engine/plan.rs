@@ -105,11 +105,14 @@ fn previous_record<'a>(
     labels: impl Iterator<Item = &'a str>,
 ) -> Result<Option<NodeRecord>, StoreError> {
     for label in labels {
-        // An unreadable previous record only means nothing to compare with.
-        if let Some(key) = store.get_label(label)?
-            && let Ok(Some(record)) = store.get_record(&key)
-        {
-            return Ok(Some(record));
+        let Some(key) = store.get_label(label)? else {
+            continue;
+        };
+        match store.get_record(&key) {
+            Ok(Some(record)) => return Ok(Some(record)),
+            // An unreadable previous record only means nothing to compare with.
+            Ok(None) | Err(StoreError::CorruptRecord { .. }) => {}
+            Err(error) => return Err(error),
         }
     }
     Ok(None)

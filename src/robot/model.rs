@@ -284,34 +284,17 @@ impl Robot {
         if let Some(link) = self.links.iter().find(|l| l.name.ends_with("tcp")) {
             return &link.name;
         }
-        // Movable joints above each link, each link's count found once (linear in the links,
-        // however deep the tree).
-        let mut depth: Vec<Option<usize>> = vec![None; self.links.len()];
-        depth[self.root_link] = Some(0);
+        // Movable joints above each link, in one pass: joints are in topological order, so a
+        // joint's parent link has its count before the joint is reached.
+        let mut depth = vec![0usize; self.links.len()];
+        for joint in &self.joints {
+            depth[joint.child_link] =
+                depth[joint.parent_link] + usize::from(joint.kind.is_movable());
+        }
         let mut best = (self.root_link, 0);
-        let mut path = Vec::new();
-        for start in 0..self.links.len() {
-            let mut link = start;
-            let mut known = depth[link];
-            while known.is_none() {
-                let Some(j) = self.parent_joint[link] else {
-                    known = Some(0);
-                    break;
-                };
-                path.push(link);
-                link = self.joints[j].parent_link;
-                known = depth[link];
-            }
-            let mut d = known.unwrap_or(0);
-            for &below in path.iter().rev() {
-                let j = self.parent_joint[below].expect("links on the path have a parent");
-                d += usize::from(self.joints[j].kind.is_movable());
-                depth[below] = Some(d);
-            }
-            path.clear();
-            let d = depth[start].unwrap_or(0);
+        for (link, &d) in depth.iter().enumerate() {
             if d > best.1 {
-                best = (start, d);
+                best = (link, d);
             }
         }
         &self.links[best.0].name

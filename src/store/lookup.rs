@@ -77,17 +77,18 @@ impl Store {
             // A plain file whose size is the recorded one is whole without opening it (a tree
             // records more bytes than its manifest holds, so it is always walked).
             let recorded = record.output_bytes.get(name).copied();
-            let size = fs::symlink_metadata(self.object_path(digest))
-                .ok()
-                .filter(|m| m.is_file())
-                .map(|m| m.len());
+            let whole_file = !paranoid
+                && recorded.is_some_and(|bytes| {
+                    fs::symlink_metadata(self.object_path(digest))
+                        .is_ok_and(|m| m.is_file() && m.len() == bytes)
+                });
             let tally = match recorded {
-                Some(bytes) if !paranoid && size == Some(bytes) => Tally::Complete { bytes },
+                Some(bytes) if whole_file => Tally::Complete { bytes },
                 _ => self.tally(digest, paranoid)?,
             };
             let problem = match tally {
-                Tally::Complete { bytes } => match record.output_bytes.get(name) {
-                    Some(&expected) if expected != bytes => {
+                Tally::Complete { bytes } => match recorded {
+                    Some(expected) if expected != bytes => {
                         // Find (and move aside) the object whose size changed.
                         let found = if move_damaged {
                             self.tally(digest, true)?
