@@ -37,12 +37,13 @@ fn plan_json_is_stable() {
 
 /// Recipe files of the project that only exist to be extended: they leave parameters or nodes
 /// to the files that extend them, so they do not resolve alone.
-const FRAGMENTS: [&str; 5] = [
+const FRAGMENTS: [&str; 6] = [
     "recipes/base.toml",
     "recipes/synthetic.toml",
     "recipes/diagnostics/heldout_real.toml",
     "recipes/diagnostics/spatial_probe.toml",
     "recipes/diagnostics/teacher_forcing.toml",
+    "recipes/sweeps/generator_knobs.toml",
 ];
 
 fn toml_files(dir: &std::path::Path, out: &mut Vec<std::path::PathBuf>) {

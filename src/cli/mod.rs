@@ -71,7 +71,8 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// What two recipes (or tables) differ in after resolution.
+    /// What two recipes, two tables or two points of tables (`TABLE:ROW/COLUMN`) differ in
+    /// after resolution.
     Diff {
         a: PathBuf,
         b: PathBuf,

@@ -173,6 +173,13 @@ fn render_result(target: &Target, execution: &Execution, store: &Store) -> Resul
             if let Some(markdown) = read_text(store, execution, *report, "markdown")? {
                 text = markdown;
             }
+            // A table drawn as a figure: where its images lie.
+            for (name, digest) in &execution.results[*report].outputs {
+                if name == "png" || name == "svg" {
+                    let path = crate::recipe::sources::display_path(&store.object_path(digest));
+                    let _ = writeln!(text, "figure {name}: {path}");
+                }
+            }
         }
         TargetKind::Recipe { .. } => {
             for index in target.graph.sinks() {

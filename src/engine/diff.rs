@@ -1,6 +1,8 @@
 //! `diff A B`: what two recipes (or two tables) really differ in after resolution — the
 //! parameters (`path: old → new`), the nodes whose ids change and why, the nodes they share,
-//! and, for recipes, which cells of the project's tables would move if B replaced A.
+//! and, for recipes, which cells of the project's tables would move if B replaced A; for two
+//! points of tables (`TABLE:ROW/COLUMN`), which cells the project's tables read from A's
+//! nodes that B's change.
 
 use super::graph::Graph;
 use super::json_diff::{Change, changes};
@@ -80,6 +82,83 @@ pub fn diff_targets(
     b: &Target,
     options: &TargetOptions,
 ) -> Result<TargetDiff, Box<(Diagnostic, Sources)>> {
+    let mut diff = diff_nodes(a, b);
+    if let (TargetKind::Recipe { .. }, TargetKind::Recipe { .. }) = (&a.kind, &b.kind) {
+        diff.cells = moved_cells(registry, &a.path, &b.path, options)?;
+    }
+    Ok(diff)
+}
+
+/// Compares two points of tables ([`super::target::load_point`]): their parameters and
+/// nodes, and the cells of the project's tables that point `a` computes (the same node) and
+/// point `b` computes differently.
+pub fn diff_points(
+    registry: &Registry,
+    a: &Target,
+    b: &Target,
+    options: &TargetOptions,
+) -> TargetDiff {
+    let mut diff = diff_nodes(a, b);
+    let (nodes_a, nodes_b) = (named_nodes(a), named_nodes(b));
+    let changed: std::collections::BTreeSet<_> = nodes_a
+        .iter()
+        .filter(|(name, ia)| {
+            nodes_b
+                .get(*name)
+                .is_some_and(|ib| a.graph.nodes[**ia].id != b.graph.nodes[*ib].id)
+        })
+        .map(|(_, ia)| a.graph.nodes[*ia].id)
+        .collect();
+    for table in project_tables(&a.path) {
+        let Ok(target) = load_target(registry, &table, options) else {
+            continue;
+        };
+        let TargetKind::Table { spec, cells, .. } = &target.kind else {
+            continue;
+        };
+        for (r, row) in cells.iter().enumerate() {
+            for (c, cell) in row.iter().enumerate() {
+                let Some((index, _)) = cell else { continue };
+                let node = &target.graph.nodes[*index];
+                // A reduce node's first replicate is the node a point's recipe builds.
+                let id = match &spec.reduce {
+                    Some(_) => node
+                        .inputs
+                        .get("r0")
+                        .map(|(i, _)| target.graph.nodes[*i].id),
+                    None => Some(node.id),
+                };
+                if id.is_some_and(|id| changed.contains(&id)) {
+                    diff.cells.push(MovedCell {
+                        table: crate::recipe::sources::display_path(&table),
+                        row: spec.rows[r].label.clone(),
+                        column: spec.column_labels[c].clone(),
+                    });
+                }
+            }
+        }
+    }
+    diff
+}
+
+/// The `tables/*.toml` of the project `near` lies in, sorted.
+fn project_tables(near: &Path) -> Vec<std::path::PathBuf> {
+    let Some(root) = find_project_root(near) else {
+        return Vec::new();
+    };
+    let mut tables: Vec<_> = std::fs::read_dir(root.join("tables"))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    tables.sort();
+    tables
+}
+
+/// The parameters and nodes two targets differ in (no cells).
+fn diff_nodes(a: &Target, b: &Target) -> TargetDiff {
     let mut diff = TargetDiff {
         params: changes(&resolved_params(a), &resolved_params(b)),
         ..TargetDiff::default()
@@ -108,10 +187,7 @@ pub fn diff_targets(
         .filter(|n| !nodes_a.contains_key(*n))
         .cloned()
         .collect();
-    if let (TargetKind::Recipe { .. }, TargetKind::Recipe { .. }) = (&a.kind, &b.kind) {
-        diff.cells = moved_cells(registry, &a.path, &b.path, options)?;
-    }
-    Ok(diff)
+    diff
 }
 
 /// The recipe's resolved parameters (with the scale) as JSON; tables by their shape.
@@ -160,20 +236,9 @@ fn moved_cells(
     b: &Path,
     options: &TargetOptions,
 ) -> Result<Vec<MovedCell>, Box<(Diagnostic, Sources)>> {
-    let Some(root) = find_project_root(a) else {
-        return Ok(Vec::new());
-    };
     let a_canonical = std::fs::canonicalize(a).ok();
-    let mut tables: Vec<_> = std::fs::read_dir(root.join("tables"))
-        .into_iter()
-        .flatten()
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
-        .collect();
-    tables.sort();
     let mut moved = Vec::new();
-    for table in tables {
+    for table in project_tables(a) {
         let Ok(target) = load_target(registry, &table, options) else {
             continue;
         };

@@ -7,6 +7,7 @@ use crate::ops::report_table::cell_input;
 use crate::recipe::overrides::Override;
 use crate::recipe::recipe_file::{LoadOptions, load_recipe};
 use crate::recipe::sources::display_path;
+use crate::recipe::suggestion::did_you_mean;
 use crate::recipe::table_file::{TableSpec, is_table_file, load_table};
 use crate::recipe::{Diagnostic, Sources};
 use std::collections::BTreeMap;
@@ -167,6 +168,111 @@ fn load_inner(
             .map(serde_json::Value::Object)
             .map_err(|e| Diagnostic::at(sources, e.span, e.message))?;
         Ok((builder.graph, TargetKind::Recipe { nodes, params }))
+    }
+}
+
+/// A point of a table: the cell `row` × `column` of the table file `table`, written as `show`
+/// writes a cell, `TABLE:ROW/COLUMN` (`TABLE:ROW` in a single-column table).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TablePoint {
+    pub table: PathBuf,
+    pub row: String,
+    /// Empty for the only column of a single-column table.
+    pub column: String,
+}
+
+impl TablePoint {
+    /// `TABLE:ROW/COLUMN` split where the part before the last `:` is a file; `None` for a
+    /// plain path.
+    pub fn parse(text: &str) -> Option<Self> {
+        let (file, rest) = text
+            .rsplit_once(':')
+            .filter(|(f, _)| Path::new(f).is_file())?;
+        let (row, column) = rest.split_once('/').unwrap_or((rest, ""));
+        Some(Self {
+            table: PathBuf::from(file),
+            row: row.to_string(),
+            column: column.to_string(),
+        })
+    }
+}
+
+/// The recipe of one table cell (its first replicate, with the row's, the column's and the
+/// command line's overrides), loaded as a recipe target named by the table's path.
+pub fn load_point(
+    registry: &Registry,
+    point: &TablePoint,
+    options: &TargetOptions,
+) -> Result<Target, Box<(Diagnostic, Sources)>> {
+    let mut sources = Sources::new();
+    let result = (|| {
+        let mut overrides: Vec<Override> = Vec::new();
+        for set in &options.sets {
+            overrides.push(crate::recipe::overrides::parse_cli_override(
+                &mut sources,
+                set,
+            )?);
+        }
+        if !is_table_file(&point.table) {
+            return Err(Diagnostic::new(format!(
+                "`{}` is not a table file (a table has `[[row]]`s)",
+                display_path(&point.table)
+            ))
+            .with_hint("name a point of a table as `TABLE:ROW/COLUMN`, as `show` does"));
+        }
+        let spec = load_table(
+            &mut sources,
+            &point.table,
+            options.scale.as_deref(),
+            &overrides,
+        )?;
+        let file = display_path(&point.table);
+        let row = spec
+            .rows
+            .iter()
+            .find(|r| r.label == point.row)
+            .ok_or_else(|| {
+                Diagnostic::new(format!("`{file}` has no row `{}`", point.row)).with_optional_hint(
+                    did_you_mean(&point.row, spec.rows.iter().map(|r| r.label.as_str())),
+                )
+            })?;
+        let column = if point.column.is_empty() && spec.column_labels.len() == 1 {
+            0
+        } else {
+            spec.column_labels
+                .iter()
+                .position(|c| *c == point.column)
+                .ok_or_else(|| {
+                    Diagnostic::new(format!(
+                        "`{file}` has no column `{}`; write `{file}:ROW/COLUMN`",
+                        point.column
+                    ))
+                    .with_optional_hint(did_you_mean(
+                        &point.column,
+                        spec.column_labels.iter().map(String::as_str),
+                    ))
+                })?
+        };
+        let replicate = row.cells[column].first();
+        let mut builder = GraphBuilder::new(registry, &sources);
+        let context = format!("{file} › {} › {}", row.label, spec.column_labels[column]);
+        let nodes = builder.add_recipe(&replicate.recipe, &context)?;
+        let params = replicate
+            .recipe
+            .params
+            .to_json()
+            .map(serde_json::Value::Object)
+            .map_err(|e| Diagnostic::at(&sources, e.span, e.message))?;
+        Ok((builder.graph, TargetKind::Recipe { nodes, params }))
+    })();
+    match result {
+        Ok((graph, kind)) => Ok(Target {
+            path: point.table.clone(),
+            sources,
+            graph,
+            kind,
+        }),
+        Err(diagnostic) => Err(Box::new((diagnostic, sources))),
     }
 }
 

@@ -1,7 +1,7 @@
 //! `report.preservation_figure`: the information preservation gap figure from four
 //! `diag.preservation_gap` cells (the pre-trained and the Stage 1 backbone × waypoint and
 //! Δaction targets): panel (a) R→R and S→R σ-normalized L1 with their split std, panel (b) the
-//! gap S→R − R→R. Outputs `png` (shapes only), `svg` (with labels) and `values` (the numbers
+//! gap S→R − R→R. Outputs `png` and `svg` (both with the labels) and `values` (the numbers
 //! drawn, canonical JSON).
 
 use crate::engine::op::{OpError, Signature, TypedOp};

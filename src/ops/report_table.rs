@@ -4,9 +4,8 @@
 
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
-use crate::report::figure::{render_raster, render_svg};
 use crate::report::table::{
-    RowData, TableData, TableFigure, TableFormat, check_templates, figure_of, render,
+    RowData, TableData, TableFigure, TableFormat, check_templates, figure_layout, render,
 };
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -30,7 +29,7 @@ pub struct ReportTableParams {
     /// Per row, its own reference row for the delta (a row's `delta_vs`); empty for none.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub row_delta_vs: Vec<Option<String>>,
-    /// Also draw the table as a bar chart (outputs `png` and `svg`).
+    /// Also draw the table as a bar chart or a heat map (outputs `png` and `svg`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub figure: Option<TableFigure>,
 }
@@ -106,10 +105,10 @@ impl TypedOp for ReportTable {
         context.put_output_bytes("latex", rendered.latex.as_bytes())?;
         context.put_output_json("json", &rendered.json)?;
         if let Some(figure) = &params.figure {
-            let figure = figure_of(&table, figure).map_err(OpError::new)?;
-            let svg = render_svg(&figure).map_err(|e| OpError::new(e.to_string()))?;
-            let png = render_raster(&figure)
-                .map_err(|e| OpError::new(e.to_string()))?
+            let layout = figure_layout(&table, &rendered, figure).map_err(OpError::new)?;
+            let svg = layout.svg();
+            let png = layout
+                .raster()
                 .to_png()
                 .map_err(|e| OpError::new(format!("cannot encode the figure: {e}")))?;
             context.put_output_bytes("png", &png)?;

@@ -1,12 +1,14 @@
 //! Bar-chart figures (the preservation-gap figure): panels of grouped bars with optional
-//! error whiskers, laid out once as drawing primitives in pixel coordinates and written as
-//! SVG (with text: title, axis ticks, group labels, legend, value labels) or as a PNG raster
-//! of the same shapes without text (no font is embedded; the SVG carries the words).
+//! error whiskers, laid out once as drawing primitives in pixel coordinates ([`Layout`], also
+//! what [`super::heat_map`] lays out) and written as SVG or as a PNG raster of the same shapes
+//! and words (title, axis ticks, group labels, legend, value labels; the raster's text in
+//! bitmap fonts, [`super::raster_text`]).
 //!
 //! Everything is deterministic: numbers are written with fixed decimals, shapes are snapped
 //! to whole pixels in the raster, and nothing depends on the clock, the machine or map order.
 //! Plain data in, text or pixels out: this module knows nothing of recipes or stores.
 
+use super::raster_text::draw_text;
 use crate::image::RgbImage;
 
 /// A figure: a title and panels side by side.
@@ -82,8 +84,10 @@ const MARGIN_LEFT: f64 = 64.0;
 const MARGIN_RIGHT: f64 = 16.0;
 const MARGIN_TOP: f64 = 40.0;
 const MARGIN_BOTTOM: f64 = 72.0;
-const BACKGROUND: [u8; 3] = [255, 255, 255];
-const INK: [u8; 3] = [0, 0, 0];
+/// Pixels per line of a wrapped title.
+const TITLE_LINE_HEIGHT: f64 = 18.0;
+pub(super) const BACKGROUND: [u8; 3] = [255, 255, 255];
+pub(super) const INK: [u8; 3] = [0, 0, 0];
 const GRID: [u8; 3] = [220, 220, 220];
 
 /// A drawing primitive, pixels from the top-left corner.
@@ -111,7 +115,46 @@ pub enum Shape {
         anchor: Anchor,
         /// Read bottom to top (turned 90° about its anchor), as a y-axis label.
         vertical: bool,
+        rgb: [u8; 3],
     },
+}
+
+impl Shape {
+    /// A black text.
+    pub fn text(x: f64, y: f64, text: impl Into<String>, size: f64, anchor: Anchor) -> Self {
+        Shape::Text {
+            x,
+            y,
+            text: text.into(),
+            size,
+            anchor,
+            vertical: false,
+            rgb: INK,
+        }
+    }
+}
+
+/// `text` cut at spaces into lines of at most `width` pixels at `size` (a word longer than
+/// that stands on its own line).
+pub fn wrap(text: &str, width: f64, size: f64) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    let mut line = String::new();
+    for word in text.split_whitespace() {
+        let candidate = if line.is_empty() {
+            word.to_string()
+        } else {
+            format!("{line} {word}")
+        };
+        if !line.is_empty() && super::raster_text::text_width(&candidate, size) > width {
+            lines.push(std::mem::replace(&mut line, word.to_string()));
+        } else {
+            line = candidate;
+        }
+    }
+    if !line.is_empty() || lines.is_empty() {
+        lines.push(line);
+    }
+    lines
 }
 
 /// Where a text's `x` is.
@@ -131,7 +174,7 @@ pub struct Layout {
 }
 
 /// A "nice" tick step (1, 2 or 5 × 10^k) giving about `target` intervals over `span`.
-fn tick_step(span: f64, target: f64) -> f64 {
+pub(super) fn tick_step(span: f64, target: f64) -> f64 {
     let raw = span / target;
     let magnitude = 10f64.powf(raw.log10().floor());
     let fraction = raw / magnitude;
@@ -148,7 +191,7 @@ fn tick_step(span: f64, target: f64) -> f64 {
 }
 
 /// Decimals that show a tick step exactly.
-fn tick_decimals(step: f64) -> usize {
+pub(super) fn tick_decimals(step: f64) -> usize {
     (-step.log10().floor()).max(0.0) as usize
 }
 
@@ -185,29 +228,37 @@ fn check(figure: &Figure) -> Result<(), FigureError> {
 pub fn layout(figure: &Figure) -> Result<Layout, FigureError> {
     check(figure)?;
     let width_px = PANEL_WIDTH_PX * figure.panels.len() as u32;
-    let mut shapes = vec![Shape::Text {
-        x: f64::from(width_px) / 2.0,
-        y: 24.0,
-        text: figure.title.clone(),
-        size: 16.0,
-        anchor: Anchor::Middle,
-        vertical: false,
-    }];
+    let lines = wrap(&figure.title, f64::from(width_px) - 16.0, 16.0);
+    // A title of several lines pushes the panels down.
+    let drop = TITLE_LINE_HEIGHT * (lines.len() - 1) as f64;
+    let mut shapes: Vec<Shape> = lines
+        .into_iter()
+        .enumerate()
+        .map(|(i, line)| {
+            let y = 24.0 + TITLE_LINE_HEIGHT * i as f64;
+            Shape::text(f64::from(width_px) / 2.0, y, line, 16.0, Anchor::Middle)
+        })
+        .collect();
     for (p, panel) in figure.panels.iter().enumerate() {
-        layout_panel(panel, f64::from(PANEL_WIDTH_PX) * p as f64, &mut shapes);
+        layout_panel(
+            panel,
+            f64::from(PANEL_WIDTH_PX) * p as f64,
+            drop,
+            &mut shapes,
+        );
     }
     Ok(Layout {
         width_px,
-        height_px: FIGURE_HEIGHT_PX,
+        height_px: FIGURE_HEIGHT_PX + drop as u32,
         shapes,
     })
 }
 
-fn layout_panel(panel: &BarChart, left: f64, shapes: &mut Vec<Shape>) {
+fn layout_panel(panel: &BarChart, left: f64, drop: f64, shapes: &mut Vec<Shape>) {
     let plot_left = left + MARGIN_LEFT;
     let plot_right = left + f64::from(PANEL_WIDTH_PX) - MARGIN_RIGHT;
-    let plot_top = TITLE_HEIGHT + MARGIN_TOP;
-    let plot_bottom = f64::from(FIGURE_HEIGHT_PX) - MARGIN_BOTTOM;
+    let plot_top = drop + TITLE_HEIGHT + MARGIN_TOP;
+    let plot_bottom = drop + f64::from(FIGURE_HEIGHT_PX) - MARGIN_BOTTOM;
     let bars = panel.groups.iter().flat_map(|g| g.bars.iter());
     let (mut low, mut high) = (0.0f64, 0.0f64);
     for bar in bars {
@@ -225,11 +276,12 @@ fn layout_panel(panel: &BarChart, left: f64, shapes: &mut Vec<Shape>) {
 
     shapes.push(Shape::Text {
         x: (plot_left + plot_right) / 2.0,
-        y: TITLE_HEIGHT + 20.0,
+        y: drop + TITLE_HEIGHT + 20.0,
         text: panel.title.clone(),
         size: 13.0,
         anchor: Anchor::Middle,
         vertical: false,
+        rgb: INK,
     });
     // Grid lines and ticks.
     let decimals = tick_decimals(step);
@@ -251,6 +303,7 @@ fn layout_panel(panel: &BarChart, left: f64, shapes: &mut Vec<Shape>) {
             size: 11.0,
             anchor: Anchor::End,
             vertical: false,
+            rgb: INK,
         });
     }
     shapes.push(Shape::Text {
@@ -260,6 +313,7 @@ fn layout_panel(panel: &BarChart, left: f64, shapes: &mut Vec<Shape>) {
         size: 11.0,
         anchor: Anchor::Middle,
         vertical: true,
+        rgb: INK,
     });
     // Bars, whiskers, value labels, group labels.
     let groups = panel.groups.len().max(1) as f64;
@@ -311,6 +365,7 @@ fn layout_panel(panel: &BarChart, left: f64, shapes: &mut Vec<Shape>) {
                 size: 9.0,
                 anchor: Anchor::Middle,
                 vertical: false,
+                rgb: INK,
             });
         }
         // A label `a · b` is written on two lines, so that long labels of narrow groups do not
@@ -323,6 +378,7 @@ fn layout_panel(panel: &BarChart, left: f64, shapes: &mut Vec<Shape>) {
                 size: 10.0,
                 anchor: Anchor::Middle,
                 vertical: false,
+                rgb: INK,
             });
         }
     }
@@ -359,6 +415,7 @@ fn layout_panel(panel: &BarChart, left: f64, shapes: &mut Vec<Shape>) {
             size: 11.0,
             anchor: Anchor::Start,
             vertical: false,
+            rgb: INK,
         });
     }
 }
@@ -374,114 +431,139 @@ fn hex(rgb: [u8; 3]) -> String {
     format!("#{:02x}{:02x}{:02x}", rgb[0], rgb[1], rgb[2])
 }
 
-/// The figure as an SVG document.
-pub fn render_svg(figure: &Figure) -> Result<String, FigureError> {
-    let layout = layout(figure)?;
-    let mut out = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"sans-serif\">\n<rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fill=\"{bg}\"/>\n",
-        w = layout.width_px,
-        h = layout.height_px,
-        bg = hex(BACKGROUND)
-    );
-    for shape in &layout.shapes {
-        match shape {
-            Shape::Rect {
-                x,
-                y,
-                width,
-                height,
-                rgb,
-            } => out.push_str(&format!(
-                "<rect x=\"{x:.2}\" y=\"{y:.2}\" width=\"{width:.2}\" height=\"{height:.2}\" fill=\"{}\"/>\n",
-                hex(*rgb)
-            )),
-            Shape::Line {
-                x1,
-                y1,
-                x2,
-                y2,
-                rgb,
-            } => out.push_str(&format!(
-                "<line x1=\"{x1:.2}\" y1=\"{y1:.2}\" x2=\"{x2:.2}\" y2=\"{y2:.2}\" stroke=\"{}\" stroke-width=\"1\"/>\n",
-                hex(*rgb)
-            )),
-            Shape::Text {
-                x,
-                y,
-                text,
-                size,
-                anchor,
-                vertical,
-            } => {
-                let anchor = match anchor {
-                    Anchor::Start => "start",
-                    Anchor::Middle => "middle",
-                    Anchor::End => "end",
-                };
-                let turn = if *vertical {
-                    format!(" transform=\"rotate(-90 {x:.2} {y:.2})\"")
-                } else {
-                    String::new()
-                };
-                out.push_str(&format!(
-                    "<text x=\"{x:.2}\" y=\"{y:.2}\" font-size=\"{size}\" text-anchor=\"{anchor}\"{turn}>{}</text>\n",
-                    xml_escape(text)
-                ));
+impl Layout {
+    /// The shapes as an SVG document.
+    pub fn svg(&self) -> String {
+        let mut out = format!(
+            "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"sans-serif\">\n<rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fill=\"{bg}\"/>\n",
+            w = self.width_px,
+            h = self.height_px,
+            bg = hex(BACKGROUND)
+        );
+        for shape in &self.shapes {
+            match shape {
+                Shape::Rect {
+                    x,
+                    y,
+                    width,
+                    height,
+                    rgb,
+                } => out.push_str(&format!(
+                    "<rect x=\"{x:.2}\" y=\"{y:.2}\" width=\"{width:.2}\" height=\"{height:.2}\" fill=\"{}\"/>\n",
+                    hex(*rgb)
+                )),
+                Shape::Line {
+                    x1,
+                    y1,
+                    x2,
+                    y2,
+                    rgb,
+                } => out.push_str(&format!(
+                    "<line x1=\"{x1:.2}\" y1=\"{y1:.2}\" x2=\"{x2:.2}\" y2=\"{y2:.2}\" stroke=\"{}\" stroke-width=\"1\"/>\n",
+                    hex(*rgb)
+                )),
+                Shape::Text {
+                    x,
+                    y,
+                    text,
+                    size,
+                    anchor,
+                    vertical,
+                    rgb,
+                } => {
+                    let anchor = match anchor {
+                        Anchor::Start => "start",
+                        Anchor::Middle => "middle",
+                        Anchor::End => "end",
+                    };
+                    let turn = if *vertical {
+                        format!(" transform=\"rotate(-90 {x:.2} {y:.2})\"")
+                    } else {
+                        String::new()
+                    };
+                    let fill = if *rgb == INK {
+                        String::new()
+                    } else {
+                        format!(" fill=\"{}\"", hex(*rgb))
+                    };
+                    out.push_str(&format!(
+                        "<text x=\"{x:.2}\" y=\"{y:.2}\" font-size=\"{size}\" text-anchor=\"{anchor}\"{turn}{fill}>{}</text>\n",
+                        xml_escape(text)
+                    ));
+                }
             }
         }
+        out.push_str("</svg>\n");
+        out
     }
-    out.push_str("</svg>\n");
-    Ok(out)
-}
 
-/// The figure's shapes rasterised (no text): bars and swatches filled, lines one pixel wide.
-pub fn render_raster(figure: &Figure) -> Result<RgbImage, FigureError> {
-    let layout = layout(figure)?;
-    let mut image = RgbImage::filled(layout.width_px, layout.height_px, BACKGROUND);
-    let (w, h) = (i64::from(layout.width_px), i64::from(layout.height_px));
-    let mut put = |x: i64, y: i64, rgb: [u8; 3]| {
-        if (0..w).contains(&x) && (0..h).contains(&y) {
-            image.set(x as u32, y as u32, rgb);
-        }
-    };
-    for shape in &layout.shapes {
-        match shape {
-            Shape::Rect {
-                x,
-                y,
-                width,
-                height,
-                rgb,
-            } => {
-                let (x0, y0) = (x.round() as i64, y.round() as i64);
-                let (x1, y1) = ((x + width).round() as i64, (y + height).round() as i64);
-                for py in y0..y1.max(y0 + 1) {
-                    for px in x0..x1 {
-                        put(px, py, *rgb);
+    /// The shapes rasterised: rectangles filled, lines one pixel wide, texts in bitmap fonts.
+    pub fn raster(&self) -> RgbImage {
+        let mut image = RgbImage::filled(self.width_px, self.height_px, BACKGROUND);
+        let (w, h) = (i64::from(self.width_px), i64::from(self.height_px));
+        let put = |image: &mut RgbImage, x: i64, y: i64, rgb: [u8; 3]| {
+            if (0..w).contains(&x) && (0..h).contains(&y) {
+                image.set(x as u32, y as u32, rgb);
+            }
+        };
+        for shape in &self.shapes {
+            match shape {
+                Shape::Rect {
+                    x,
+                    y,
+                    width,
+                    height,
+                    rgb,
+                } => {
+                    let (x0, y0) = (x.round() as i64, y.round() as i64);
+                    let (x1, y1) = ((x + width).round() as i64, (y + height).round() as i64);
+                    for py in y0..y1.max(y0 + 1) {
+                        for px in x0..x1 {
+                            put(&mut image, px, py, *rgb);
+                        }
                     }
                 }
-            }
-            Shape::Line {
-                x1,
-                y1,
-                x2,
-                y2,
-                rgb,
-            } => {
-                let steps = (x2 - x1).abs().max((y2 - y1).abs()).ceil().max(1.0) as i64;
-                for i in 0..=steps {
-                    let t = i as f64 / steps as f64;
-                    put(
-                        (x1 + (x2 - x1) * t).round() as i64,
-                        (y1 + (y2 - y1) * t).round() as i64,
-                        *rgb,
-                    );
+                Shape::Line {
+                    x1,
+                    y1,
+                    x2,
+                    y2,
+                    rgb,
+                } => {
+                    let steps = (x2 - x1).abs().max((y2 - y1).abs()).ceil().max(1.0) as i64;
+                    for i in 0..=steps {
+                        let t = i as f64 / steps as f64;
+                        put(
+                            &mut image,
+                            (x1 + (x2 - x1) * t).round() as i64,
+                            (y1 + (y2 - y1) * t).round() as i64,
+                            *rgb,
+                        );
+                    }
                 }
+                Shape::Text {
+                    x,
+                    y,
+                    text,
+                    size,
+                    anchor,
+                    vertical,
+                    rgb,
+                } => draw_text(&mut image, *x, *y, text, *size, *anchor, *vertical, *rgb),
             }
-            Shape::Text { .. } => {}
         }
+        image
     }
-    Ok(image)
+}
+
+/// The figure as an SVG document.
+pub fn render_svg(figure: &Figure) -> Result<String, FigureError> {
+    Ok(layout(figure)?.svg())
+}
+
+/// The figure rasterised, text included.
+pub fn render_raster(figure: &Figure) -> Result<RgbImage, FigureError> {
+    Ok(layout(figure)?.raster())
 }
 
 #[cfg(test)]
@@ -595,6 +677,34 @@ mod tests {
             render_raster(&figure()).unwrap().to_png().unwrap(),
             render_raster(&figure()).unwrap().to_png().unwrap()
         );
+    }
+
+    #[test]
+    fn the_raster_carries_the_words_and_long_titles_wrap() {
+        let mut f = figure();
+        let plain = render_raster(&f).unwrap();
+        // The title's row holds ink; the blank band above the plot does not.
+        let ink = |image: &RgbImage, rows: std::ops::Range<u32>| {
+            rows.flat_map(|y| (0..image.width).map(move |x| (x, y)))
+                .filter(|&(x, y)| image.get(x, y) == INK)
+                .count()
+        };
+        assert!(ink(&plain, 12..26) > 40, "the title is drawn");
+        assert_eq!(ink(&plain, 0..8), 0);
+        f.title = "A title much longer than one panel of four hundred and eighty pixels can hold on one line".into();
+        let layout = layout(&f).unwrap();
+        let titles: Vec<_> = layout
+            .shapes
+            .iter()
+            .filter_map(|s| match s {
+                Shape::Text { size, text, .. } if *size == 16.0 => Some(text.clone()),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(titles.len(), 2, "{titles:?}");
+        assert_eq!(layout.height_px, FIGURE_HEIGHT_PX + 18);
+        assert_eq!(wrap("one two", 1.0, 11.0), vec!["one", "two"]);
+        assert_eq!(wrap("", 100.0, 11.0), vec![""]);
     }
 
     #[test]

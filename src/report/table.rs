@@ -5,21 +5,53 @@
 //! have its own template (columns of different measurements); a `null` cell (a row without
 //! the measurement) or a template field whose value is `null` is written as [`MISSING`].
 
-use super::figure::{Bar, BarChart, BarGroup, Figure, Series};
+use super::figure::{Bar, BarChart, BarGroup, Figure, Layout, Series};
+use super::heat_map::{ColourScale, HeatCell, HeatMap, HeatRow};
 use super::statistics::{Bootstrap, CellOutcomes, Interval, bootstrap_mean};
 use serde::{Deserialize, Serialize};
 
-/// A table drawn as a bar chart: one group of bars per column, one bar (series) per row, the
-/// height the format's summary field (e.g. `rate`) and the whisker `ci_low`–`ci_high` where
-/// the cell has them.
+/// A table drawn as a figure (the `report.table` node then also writes `png` and `svg`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TableFigure {
-    /// The y axis label, e.g. "success rate (%)".
+    /// `bars` (the default): one group of bars per column, one bar per row, the height the
+    /// format's summary field (e.g. `rate`), the whisker `ci_low`–`ci_high` where the cell has
+    /// them. `heat_map`: the rows × columns grid, each cell coloured by its summary field and
+    /// written with its text; in a table with `format.deltas = "columns"`, the rows that have a
+    /// reference row, coloured by their paired Δ on a scale centred on 0.
+    #[serde(default, skip_serializing_if = "FigureKind::is_bars")]
+    pub kind: FigureKind,
+    /// Bars: the y axis label, e.g. "success rate (%)". Heat maps: the label beside the row
+    /// labels.
     pub y_label: String,
-    /// The x axis label under the groups, e.g. "actions per query".
+    /// Bars: the label under the groups, e.g. "actions per query". Heat maps: under the column
+    /// labels.
     #[serde(default)]
     pub x_label: Option<String>,
+    /// Heat maps: the colour bar's label (the summary field's name when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value_label: Option<String>,
+    /// Heat maps: the colour scale's ends, e.g. `[0, 100]` for success rates (the cells' lowest
+    /// and highest values when absent; ± the largest |Δ| for deltas).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value_range: Option<[f64; 2]>,
+}
+
+/// Which figure a table is drawn as.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum FigureKind {
+    #[default]
+    Bars,
+    HeatMap,
+}
+
+impl FigureKind {
+    fn is_bars(&self) -> bool {
+        *self == FigureKind::Bars
+    }
 }
 
 /// The tab10 palette's first colours (matplotlib), one per row.
@@ -32,11 +64,88 @@ const SERIES_RGB: [[u8; 3]; 6] = [
     [140, 86, 75],
 ];
 
+/// The figure of a rendered table (see [`TableFigure`]), laid out.
+pub fn figure_layout(
+    table: &TableData,
+    rendered: &Rendered,
+    figure: &TableFigure,
+) -> Result<Layout, String> {
+    match figure.kind {
+        FigureKind::Bars => {
+            super::figure::layout(&figure_of(table, figure)?).map_err(|e| e.to_string())
+        }
+        FigureKind::HeatMap => heat_map_of(table, rendered, figure)?
+            .layout()
+            .map_err(|e| e.to_string()),
+    }
+}
+
+/// The heat map of a rendered table.
+fn heat_map_of(
+    table: &TableData,
+    rendered: &Rendered,
+    figure: &TableFigure,
+) -> Result<HeatMap, String> {
+    let template = table.format.value.as_deref().unwrap_or("{value}");
+    let name = summary_field(table, &parse_template(template)?)
+        .ok_or("the table's cells have no field to draw")?;
+    let deltas = table.format.deltas == DeltaPlacement::Columns;
+    let mut rows = Vec::new();
+    for (r, row) in table.rows.iter().enumerate() {
+        let json = &rendered.json["rows"][r];
+        if deltas && json.get("deltas").is_none() {
+            continue;
+        }
+        let mut cells = Vec::new();
+        for (c, cell) in row.cells.iter().enumerate() {
+            let text = json["text"][c].as_str().unwrap_or(MISSING).to_string();
+            let value = if deltas {
+                json["deltas"][c]["delta"].as_f64()
+            } else if cell.is_null() {
+                None
+            } else {
+                Some(
+                    field(cell, &name)
+                        .and_then(serde_json::Value::as_f64)
+                        .ok_or_else(|| {
+                            format!("row `{}`: a cell has no number `{name}`", row.label)
+                        })?,
+                )
+            };
+            cells.push(HeatCell { value, text });
+        }
+        rows.push(HeatRow {
+            label: row.label.clone(),
+            cells,
+        });
+    }
+    if rows.is_empty() {
+        return Err("a heat map of per-column deltas needs a row with `delta_vs`".into());
+    }
+    Ok(HeatMap {
+        title: table.title.clone(),
+        x_label: figure.x_label.clone().unwrap_or_default(),
+        y_label: figure.y_label.clone(),
+        value_label: figure
+            .value_label
+            .clone()
+            .unwrap_or_else(|| if deltas { format!("Δ {name}") } else { name }),
+        columns: table.column_labels.clone(),
+        rows,
+        scale: if deltas {
+            ColourScale::Diverging
+        } else {
+            ColourScale::Sequential
+        },
+        range: figure.value_range.map(|[low, high]| (low, high)),
+    })
+}
+
 /// The bar chart of a table (see [`TableFigure`]).
-pub fn figure_of(table: &TableData, figure: &TableFigure) -> Result<Figure, String> {
+fn figure_of(table: &TableData, figure: &TableFigure) -> Result<Figure, String> {
     if table.rows.len() > SERIES_RGB.len() {
         return Err(format!(
-            "a table figure draws at most {} rows, this table has {}",
+            "a bar chart draws at most {} rows, this table has {}; draw it as `kind = \"heat_map\"`",
             SERIES_RGB.len(),
             table.rows.len()
         ));
@@ -120,6 +229,29 @@ pub struct TableFormat {
     pub bootstrap_resamples: Option<usize>,
     /// Seed of the bootstrap draws (default 0).
     pub bootstrap_seed: Option<u64>,
+    /// Where the deltas against a row's reference row go: `mean` (the default: one Δ column,
+    /// the row's mean over the columns against its reference's) or `columns` (every cell of a
+    /// row that has a reference written as its Δ against the reference's cell of the same
+    /// column, paired, with its bootstrap interval when `intervals`; no summary columns).
+    #[serde(skip_serializing_if = "DeltaPlacement::is_mean")]
+    pub deltas: DeltaPlacement,
+}
+
+/// See [`TableFormat::deltas`].
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum DeltaPlacement {
+    #[default]
+    Mean,
+    Columns,
+}
+
+impl DeltaPlacement {
+    fn is_mean(&self) -> bool {
+        *self == DeltaPlacement::Mean
+    }
 }
 
 /// The default number of bootstrap resamples.
@@ -169,9 +301,10 @@ fn references(table: &TableData) -> Result<Vec<Option<usize>>, String> {
         .collect()
 }
 
-/// Whether the table has a delta column.
+/// Whether the table has a delta column (deltas of row means).
 fn has_delta(table: &TableData) -> bool {
-    table.format.delta_vs.is_some() || table.rows.iter().any(|r| r.delta_vs.is_some())
+    table.format.deltas == DeltaPlacement::Mean
+        && (table.format.delta_vs.is_some() || table.rows.iter().any(|r| r.delta_vs.is_some()))
 }
 
 /// A rendered table.
@@ -208,6 +341,13 @@ pub fn check_templates(
         std::iter::once(value).chain(column_templates.iter().flatten().map(String::as_str))
     {
         parse_template(template)?;
+    }
+    if format.deltas == DeltaPlacement::Columns && format.mean {
+        return Err(
+            "format.deltas = \"columns\" writes each delta in its column and no summary \
+             columns: drop `mean = true`, or use `deltas = \"mean\"`"
+                .into(),
+        );
     }
     match format.decimals {
         Some(d) if d > MAX_DECIMALS => {
@@ -385,6 +525,61 @@ fn row_intervals(
     Ok(out)
 }
 
+/// A row's Δ against its reference row in each column (`format.deltas = "columns"`), of the
+/// summary field `name`, with the paired bootstrap interval of that column alone when the
+/// table asks for intervals; `None` where either cell is missing.
+#[allow(clippy::type_complexity)]
+fn deltas_by_column(
+    table: &TableData,
+    row: usize,
+    reference: usize,
+    name: &str,
+) -> Result<Vec<Option<(f64, Option<Interval>)>>, String> {
+    let bootstrap = Bootstrap {
+        resamples: table
+            .format
+            .bootstrap_resamples
+            .unwrap_or(BOOTSTRAP_RESAMPLES),
+        seed: table.format.bootstrap_seed.unwrap_or(0),
+    };
+    let (this, other) = (&table.rows[row], &table.rows[reference]);
+    let value = |row: &RowData, c: usize| -> Result<Option<f64>, String> {
+        let cell = &row.cells[c];
+        if cell.is_null() {
+            return Ok(None);
+        }
+        field(cell, name)
+            .and_then(serde_json::Value::as_f64)
+            .map(Some)
+            .ok_or_else(|| format!("row `{}`: a cell has no number `{name}`", row.label))
+    };
+    let mut out = Vec::new();
+    for c in 0..table.column_labels.len() {
+        let (Some(a), Some(b)) = (value(this, c)?, value(other, c)?) else {
+            out.push(None);
+            continue;
+        };
+        let interval = if table.format.intervals {
+            let (outcomes, seeds) = outcomes_of(this, c)?;
+            let (reference_outcomes, reference_seeds) = outcomes_of(other, c)?;
+            if seeds != reference_seeds {
+                return Err(format!(
+                    "row `{}`, column `{}`: its trials start from other initial states than \
+                     the `{}` row's, so they cannot be paired",
+                    this.label, table.column_labels[c], other.label
+                ));
+            }
+            let (_, interval) = bootstrap_mean(&[outcomes], Some(&[reference_outcomes]), bootstrap)
+                .map_err(|e| format!("row `{}`: {e}", this.label))?;
+            Some(interval)
+        } else {
+            None
+        };
+        out.push(Some((a - b, interval)));
+    }
+    Ok(out)
+}
+
 /// `45.2 [38.0, 52.1]` or `+3.1 [−2.0, +8.3]`.
 fn with_interval(value: f64, interval: Interval, decimals: usize, sign: bool) -> String {
     format!(
@@ -447,6 +642,35 @@ pub fn render(table: &TableData) -> Result<Rendered, String> {
         means.push(mean);
     }
     let references = references(table)?;
+    if table.format.deltas == DeltaPlacement::Columns {
+        check_templates(&table.format, &table.column_templates)?;
+    }
+    let column_deltas = match (&summary_field, table.format.deltas) {
+        (Some(name), DeltaPlacement::Columns) => Some(
+            (0..table.rows.len())
+                .map(|r| {
+                    references[r]
+                        .map(|reference| deltas_by_column(table, r, reference, name))
+                        .transpose()
+                })
+                .collect::<Result<Vec<_>, String>>()?,
+        ),
+        _ => None,
+    };
+    for (r, deltas) in column_deltas.iter().flatten().enumerate() {
+        if let Some(deltas) = deltas {
+            text_rows[r] = deltas
+                .iter()
+                .map(|delta| match delta {
+                    None => MISSING.to_string(),
+                    Some((value, Some(interval))) => {
+                        with_interval(*value, *interval, decimals, true)
+                    }
+                    Some((value, None)) => number(*value, Some(decimals), true),
+                })
+                .collect();
+        }
+    }
 
     let intervals = if table.format.intervals && wants_mean {
         Some(row_intervals(table, &references)?)
@@ -477,6 +701,25 @@ pub fn render(table: &TableData) -> Result<Rendered, String> {
             "cells": row.cells,
             "text": text_rows[i],
         });
+        if let Some(Some(deltas)) = column_deltas.as_ref().map(|all| &all[i]) {
+            let reference = references[i].expect("deltas only where a reference is");
+            json_row["delta_vs"] = serde_json::json!(table.rows[reference].label);
+            json_row["deltas"] = deltas
+                .iter()
+                .map(|delta| match delta {
+                    None => serde_json::Value::Null,
+                    Some((value, interval)) => {
+                        let mut out = serde_json::json!({ "delta": value });
+                        if let Some(interval) = interval {
+                            out["delta_ci"] = serde_json::json!([interval.low, interval.high]);
+                            out["delta_excludes_zero"] =
+                                serde_json::json!(interval.excludes_zero());
+                        }
+                        out
+                    }
+                })
+                .collect();
+        }
         let row_interval = intervals.as_ref().map(|all| all[i]);
         if table.format.mean {
             let mean = means[i].expect("computed when wanted");
@@ -810,6 +1053,87 @@ mod tests {
         // Cells without outcomes say what to add.
         t.rows[1].cells[1] = json!({"succ": 1, "rate": 1.0});
         assert!(render(&t).unwrap_err().contains("reduce.success"));
+    }
+
+    #[test]
+    fn per_column_deltas_are_paired_in_each_column_and_drawn_as_a_diverging_heat_map() {
+        let mut t = table();
+        t.format.mean = false;
+        t.format.intervals = true;
+        t.format.deltas = DeltaPlacement::Columns;
+        t.format.bootstrap_resamples = Some(2000);
+        t.format.value = Some("{rate:.1}".into());
+        t.rows[0].cells = vec![pooled(20, 100), pooled(50, 100)];
+        t.rows[1].cells = vec![pooled(60, 100), pooled(50, 100)];
+        let rendered = render(&t).unwrap();
+        // No summary columns; the reference row keeps its cells, the other is written as Δs.
+        let header = rendered.markdown.lines().nth(2).unwrap();
+        assert!(
+            header.contains("cube_pad") && !header.contains("Mean") && !header.contains('Δ'),
+            "{header}"
+        );
+        let gra = &rendered.json["rows"][1];
+        assert_eq!(gra["deltas"][0]["delta"], json!(40.0));
+        assert_eq!(gra["deltas"][0]["delta_excludes_zero"], json!(true));
+        assert_eq!(gra["deltas"][1]["delta"], json!(0.0));
+        // Identical outcomes: every resample's difference is 0.
+        assert_eq!(gra["deltas"][1]["delta_ci"], json!([0.0, 0.0]));
+        assert_eq!(gra["delta_vs"], json!("Real-only"));
+        let text = gra["text"].as_array().unwrap();
+        assert!(
+            text[0].as_str().unwrap().starts_with("+40.0 [+"),
+            "{text:?}"
+        );
+        assert_eq!(rendered.json["rows"][0]["text"], json!(["20.0", "50.0"]));
+        // Its heat map draws the Δ row only, on a scale centred on 0.
+        let figure = TableFigure {
+            kind: FigureKind::HeatMap,
+            y_label: "method".into(),
+            ..TableFigure::default()
+        };
+        let map = heat_map_of(&t, &rendered, &figure).unwrap();
+        assert_eq!(map.rows.len(), 1);
+        assert_eq!(map.rows[0].cells[0].value, Some(40.0));
+        assert_eq!(map.scale, ColourScale::Diverging);
+        assert_eq!(map.value_label, "Δ rate");
+        assert!(
+            figure_layout(&t, &rendered, &figure)
+                .unwrap()
+                .svg()
+                .contains(">GRA</text>")
+        );
+        // A mean column cannot go with per-column deltas, and the check says so at plan time.
+        t.format.mean = true;
+        assert!(
+            check_templates(&t.format, &[])
+                .unwrap_err()
+                .contains("drop `mean = true`")
+        );
+        // Unpaired trials are refused per column too.
+        t.format.mean = false;
+        t.rows[1].cells[1]["trial_seeds"] = json!([(100..200).collect::<Vec<u64>>()]);
+        assert!(render(&t).unwrap_err().contains("cannot be paired"));
+    }
+
+    #[test]
+    fn a_heat_map_of_a_table_colours_every_row_by_its_summary_field() {
+        let t = table();
+        let rendered = render(&t).unwrap();
+        let figure = TableFigure {
+            kind: FigureKind::HeatMap,
+            y_label: "method".into(),
+            value_range: Some([0.0, 100.0]),
+            ..TableFigure::default()
+        };
+        let map = heat_map_of(&t, &rendered, &figure).unwrap();
+        assert_eq!(map.rows.len(), 2);
+        assert_eq!(map.rows[1].cells[1].value, Some(60.0));
+        assert_eq!(map.rows[1].cells[1].text, "18 / 60.0");
+        assert_eq!(map.scale, ColourScale::Sequential);
+        assert_eq!(map.range, Some((0.0, 100.0)));
+        // The default figure kind stays out of the parameters (and so out of keys).
+        let bars = serde_json::to_value(TableFigure::default()).unwrap();
+        assert!(bars.get("kind").is_none() && bars.get("value_range").is_none());
     }
 
     #[test]
