@@ -14,6 +14,7 @@ mod geometry_ops;
 mod inspect;
 mod integrity;
 mod keys;
+mod layering;
 mod measure_columns;
 mod pipeline_ops;
 mod plan;
