@@ -40,13 +40,16 @@ fn rust_files(path: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
-/// `file:line: text` for every line of code (comments aside) that names an infrastructure
-/// module through `crate::`.
-fn infrastructure_uses(file: &Path, text: &str) -> Vec<String> {
+/// `file:line: text` for every line of code (comments and the file's `mod tests` aside) that
+/// names one of `modules` through `crate::`.
+fn uses_of(file: &Path, text: &str, modules: &[&str]) -> Vec<String> {
     let mut found = Vec::new();
     for (number, line) in text.lines().enumerate() {
+        if line.trim() == "mod tests {" {
+            break;
+        }
         let code = line.split("//").next().unwrap_or_default();
-        for module in INFRASTRUCTURE {
+        for module in modules {
             let path = format!("crate::{module}");
             let hit = code.match_indices(&path).any(|(at, _)| {
                 let after = code[at + path.len()..].chars().next();
@@ -80,7 +83,7 @@ fn no_domain_module_imports_engine_store_recipe_ops_or_cli() {
         .iter()
         .flat_map(|f| {
             let text = std::fs::read_to_string(f).unwrap();
-            infrastructure_uses(f.strip_prefix(root()).unwrap(), &text)
+            uses_of(f.strip_prefix(root()).unwrap(), &text, &INFRASTRUCTURE)
         })
         .collect();
     assert!(
@@ -91,11 +94,32 @@ fn no_domain_module_imports_engine_store_recipe_ops_or_cli() {
 }
 
 #[test]
-fn the_check_sees_an_import_and_ignores_comments_and_longer_names() {
+fn engine_store_and_recipe_import_no_op_and_no_command() {
+    let mut files = Vec::new();
+    for module in ["src/engine", "src/store", "src/recipe"] {
+        rust_files(&root().join(module), &mut files);
+    }
+    let uses: Vec<String> = files
+        .iter()
+        .flat_map(|f| {
+            let text = std::fs::read_to_string(f).unwrap();
+            uses_of(f.strip_prefix(root()).unwrap(), &text, &["ops", "cli"])
+        })
+        .collect();
+    assert!(
+        uses.is_empty(),
+        "infrastructure imports the layers above it:\n{}",
+        uses.join("\n")
+    );
+}
+
+#[test]
+fn the_check_sees_an_import_and_ignores_comments_tests_and_longer_names() {
     let file = Path::new("src/robot/x.rs");
-    let uses = infrastructure_uses(
+    let uses = uses_of(
         file,
-        "use crate::engine::op::Op;\n// crate::store in a comment\nuse crate::recipes_like;\nlet s = crate::store::Store::open(p);\n",
+        "use crate::engine::op::Op;\n// crate::store in a comment\nuse crate::recipes_like;\nlet s = crate::store::Store::open(p);\nmod tests {\nuse crate::cli;\n",
+        &INFRASTRUCTURE,
     );
     assert_eq!(uses.len(), 2, "{uses:?}");
     assert!(uses[0].starts_with("src/robot/x.rs:1:"));

@@ -26,14 +26,7 @@ pub fn gc(cli: &Cli, dry_run: bool, keep_runs: usize, json: bool) -> CommandResu
     {
         let root = project;
         let registry = crate::ops::registry();
-        let mut tables: Vec<_> = std::fs::read_dir(root.join("tables"))
-            .into_iter()
-            .flatten()
-            .flatten()
-            .map(|e| e.path())
-            .filter(|p| p.extension().is_some_and(|e| e == "toml"))
-            .collect();
-        tables.sort();
+        let tables = crate::recipe::project::project_tables(&root);
         for table in &tables {
             for scale in scale_names(&root) {
                 let resolve = ResolveArgs {

@@ -8,7 +8,7 @@ use super::graph::Graph;
 use super::json_diff::{Change, changes};
 use super::registry::Registry;
 use super::target::{Target, TargetKind, TargetOptions, load_target};
-use crate::recipe::project::find_project_root;
+use crate::recipe::project::{find_project_root, project_tables};
 use crate::recipe::{Diagnostic, Sources};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -109,7 +109,7 @@ pub fn diff_points(
         })
         .map(|(_, ia)| a.graph.nodes[*ia].id)
         .collect();
-    for table in project_tables(&a.path) {
+    for table in tables_near(&a.path) {
         let Ok(target) = load_target(registry, &table, options) else {
             continue;
         };
@@ -142,19 +142,8 @@ pub fn diff_points(
 }
 
 /// The `tables/*.toml` of the project `near` lies in, sorted.
-fn project_tables(near: &Path) -> Vec<std::path::PathBuf> {
-    let Some(root) = find_project_root(near) else {
-        return Vec::new();
-    };
-    let mut tables: Vec<_> = std::fs::read_dir(root.join("tables"))
-        .into_iter()
-        .flatten()
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
-        .collect();
-    tables.sort();
-    tables
+fn tables_near(near: &Path) -> Vec<std::path::PathBuf> {
+    find_project_root(near).map_or_else(Vec::new, |root| project_tables(&root))
 }
 
 /// The parameters and nodes two targets differ in (no cells).
@@ -238,7 +227,7 @@ fn moved_cells(
 ) -> Result<Vec<MovedCell>, Box<(Diagnostic, Sources)>> {
     let a_canonical = std::fs::canonicalize(a).ok();
     let mut moved = Vec::new();
-    for table in project_tables(a) {
+    for table in tables_near(a) {
         let Ok(target) = load_target(registry, &table, options) else {
             continue;
         };

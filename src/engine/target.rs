@@ -3,7 +3,6 @@
 
 use super::graph::{Graph, GraphBuilder, GraphNode};
 use super::registry::Registry;
-use crate::ops::report_table::cell_input;
 use crate::recipe::overrides::Override;
 use crate::recipe::recipe_file::{LoadOptions, load_recipe};
 use crate::recipe::sources::display_path;
@@ -36,6 +35,11 @@ pub enum TargetKind {
         /// The `report.table` node.
         report: usize,
     },
+}
+
+/// The input name of a table's cell on its `report.table` node.
+pub fn cell_input(row: usize, column: usize) -> String {
+    format!("r{row}c{column}")
 }
 
 /// What to load, from the command line.

@@ -4,6 +4,7 @@
 
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
+use crate::engine::target::cell_input;
 use crate::report::table::{
     RowData, TableData, TableFigure, TableFormat, check_templates, figure_layout, render,
 };
@@ -32,11 +33,6 @@ pub struct ReportTableParams {
     /// Also draw the table as a bar chart or a heat map (outputs `png` and `svg`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub figure: Option<TableFigure>,
-}
-
-/// The input name of a cell.
-pub fn cell_input(row: usize, column: usize) -> String {
-    format!("r{row}c{column}")
 }
 
 pub struct ReportTable;

@@ -7,7 +7,7 @@
 use candle_core::Tensor;
 
 use super::error::Result;
-use super::fused_ops::{linear, lora_linear};
+use super::kernels::{linear, lora_linear};
 use super::params::{Init, ParamStore};
 
 /// A linear layer's names and sizes.

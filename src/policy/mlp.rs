@@ -5,7 +5,7 @@
 use candle_core::Tensor;
 
 use super::error::Result;
-use super::fused_ops::gelu;
+use super::kernels::gelu;
 use super::linear::Linear;
 use super::mode::{Mode, dropout};
 use super::params::ParamStore;

@@ -7,7 +7,7 @@
 use candle_core::Tensor;
 
 use super::error::Result;
-use super::fused_ops::{affine_layer_norm, attention, gelu};
+use super::kernels::{affine_layer_norm, attention, gelu};
 use super::linear::Linear;
 use super::params::{Init, ParamStore};
 

@@ -24,6 +24,19 @@ pub fn find_project_root(start: &Path) -> Option<PathBuf> {
     }
 }
 
+/// The table files of a project root (`tables/*.toml`), sorted.
+pub fn project_tables(root: &Path) -> Vec<PathBuf> {
+    let mut tables: Vec<_> = std::fs::read_dir(root.join("tables"))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    tables.sort();
+    tables
+}
+
 /// The file of scale profile `name` under a project root.
 pub fn scale_path(root: &Path, name: &str) -> PathBuf {
     root.join("recipes")
