@@ -165,6 +165,33 @@ impl Default for EvalParams {
     }
 }
 
+/// The trial length limits `evaluate` accepts, seconds.
+pub const TIMEOUT_RANGE_S: (f64, f64) = (0.1, 3600.0);
+
+impl EvalParams {
+    /// Checks the protocol's numbers: the one validation of them (`evaluate` runs it, and
+    /// `eval.closed_loop` at plan time).
+    pub fn validate(&self) -> Result<(), WorldError> {
+        let (low, high) = TIMEOUT_RANGE_S;
+        check_range("eval.timeout_s", self.timeout_s, low, high)?;
+        if self.image_width == 0 || self.image_height == 0 {
+            return Err(WorldError::InvalidParameter {
+                name: "eval.image_width/image_height".to_string(),
+                value: format!("{}x{}", self.image_width, self.image_height),
+                expected: "both at least 1".to_string(),
+            });
+        }
+        if self.actions_per_query == 0 {
+            return Err(WorldError::InvalidParameter {
+                name: "eval.actions_per_query".to_string(),
+                value: "0".to_string(),
+                expected: "at least 1 (1 = the paper's receding horizon)".to_string(),
+            });
+        }
+        Ok(())
+    }
+}
+
 /// SplitMix64 (Steele, Lea & Flood 2014) of a 64-bit value: decorrelates nearby seeds.
 pub fn split_mix64(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -270,7 +297,7 @@ pub fn run_trial(
                         .to_string(),
                 });
             }
-            pending.extend(chunk.into_iter().take(params.actions_per_query.max(1)));
+            pending.extend(chunk.into_iter().take(params.actions_per_query));
         }
         let action = pending.pop_front().expect("a chunk was just queued");
         world.step(&action)?;
@@ -314,14 +341,7 @@ pub fn evaluate(
     task: Task,
     params: &EvalParams,
 ) -> Result<EvalResult, WorldError> {
-    check_range("eval.timeout_s", params.timeout_s, 0.1, 3600.0)?;
-    if params.image_width == 0 || params.image_height == 0 {
-        return Err(WorldError::InvalidParameter {
-            name: "eval.image_width/image_height".to_string(),
-            value: format!("{}x{}", params.image_width, params.image_height),
-            expected: "both at least 1".to_string(),
-        });
-    }
+    params.validate()?;
     let mut renderer = Renderer::new();
     let mut log = Vec::with_capacity(params.trials);
     for (trial, (seed, initial)) in initial_states(arm.as_ref(), task, params)?
@@ -494,6 +514,25 @@ mod tests {
                 })
                 .collect())
         }
+    }
+
+    #[test]
+    fn the_protocol_is_validated_once_with_its_own_ranges() {
+        assert!(EvalParams::default().validate().is_ok());
+        let bad = |edit: fn(&mut EvalParams)| {
+            let mut params = EvalParams::default();
+            edit(&mut params);
+            params.validate().unwrap_err().to_string()
+        };
+        assert!(bad(|p| p.timeout_s = 0.05).contains("eval.timeout_s"));
+        assert!(bad(|p| p.timeout_s = f64::NAN).contains("eval.timeout_s"));
+        assert!(bad(|p| p.actions_per_query = 0).contains("eval.actions_per_query"));
+        assert!(bad(|p| p.image_width = 0).contains("eval.image_width"));
+        let edge = EvalParams {
+            timeout_s: TIMEOUT_RANGE_S.1,
+            ..EvalParams::default()
+        };
+        assert!(edge.validate().is_ok());
     }
 
     #[test]

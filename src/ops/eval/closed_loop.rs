@@ -91,7 +91,23 @@ pub struct ClosedLoopParams {
 }
 
 fn default_actions_per_query() -> usize {
-    1
+    EvalParams::default().actions_per_query
+}
+
+/// The domain's protocol of these parameters.
+fn eval_params(params: &ClosedLoopParams) -> EvalParams {
+    let mut eval = EvalParams {
+        trials: params.n_trials,
+        seed: params.seed,
+        timeout_s: params.timeout_s,
+        image_width: params.image_width,
+        image_height: params.image_height,
+        scene: params.scene.clone(),
+        actions_per_query: params.actions_per_query,
+        ..EvalParams::default()
+    };
+    eval.controller.control_hz = params.control_hz;
+    eval
 }
 
 fn default_kind() -> PolicyKind {
@@ -101,7 +117,7 @@ fn default_trials() -> usize {
     30
 }
 fn default_timeout() -> f64 {
-    30.0
+    EvalParams::default().timeout_s
 }
 fn default_hz() -> f64 {
     10.0
@@ -195,12 +211,6 @@ impl TypedOp for ClosedLoop {
         if params.policy_kind != PolicyKind::Recorded && params.n_trials == 0 {
             return Err(ParamsError::at("n_trials", "must be at least 1"));
         }
-        if params.actions_per_query == 0 {
-            return Err(ParamsError::at(
-                "actions_per_query",
-                "must be at least 1 (1 = the paper's receding horizon)",
-            ));
-        }
         if params.actions_per_query > 1 && params.temporal_ensemble > 1 {
             return Err(ParamsError::at(
                 "temporal_ensemble",
@@ -208,18 +218,23 @@ impl TypedOp for ClosedLoop {
             )
             .with_hint("set `actions_per_query = 1`, or `temporal_ensemble = 0`"));
         }
-        if !(params.timeout_s > 0.0 && params.timeout_s <= 3600.0) {
-            return Err(ParamsError::at("timeout_s", "must be in (0, 3600]"));
-        }
         if !(1.0..=1000.0).contains(&params.control_hz) {
             return Err(ParamsError::at("control_hz", "must be in [1, 1000]"));
         }
-        if params.image_width == 0 || params.image_height == 0 {
-            return Err(ParamsError::at(
-                "image_width",
-                "the frame must be at least 1×1",
-            ));
-        }
+        // The protocol's numbers are the domain's to check (world::evaluate::EvalParams),
+        // reported here at the field before anything runs.
+        eval_params(params).validate().map_err(|e| {
+            let field = match &e {
+                crate::world::WorldError::InvalidParameter { name, .. } => name
+                    .trim_start_matches("eval.")
+                    .split('/')
+                    .next()
+                    .unwrap_or_default()
+                    .to_string(),
+                _ => String::new(),
+            };
+            ParamsError::at(&field, e.to_string())
+        })?;
         params
             .scene
             .validate()
@@ -289,17 +304,7 @@ fn simulated(params: &ClosedLoopParams, ctx: &RunContext<'_>) -> Result<EvalResu
         .map_err(|_| OpError::new("input `camera` is not a UTF-8 camera file"))?;
     let camera = crate::camera::Camera::from_toml_str(&camera_text, "input `camera`")
         .map_err(|e| OpError::new(e.to_string()))?;
-    let mut eval = EvalParams {
-        trials: params.n_trials,
-        seed: params.seed,
-        timeout_s: params.timeout_s,
-        image_width: params.image_width,
-        image_height: params.image_height,
-        scene: params.scene.clone(),
-        actions_per_query: params.actions_per_query,
-        ..EvalParams::default()
-    };
-    eval.controller.control_hz = params.control_hz;
+    let eval = eval_params(params);
     let mut policy: Box<dyn Policy> = match params.policy_kind {
         PolicyKind::Trained => {
             let (model, tree_stats) = read_model(ctx, "policy")?;
