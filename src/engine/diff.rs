@@ -99,15 +99,12 @@ pub fn diff_points(
     options: &TargetOptions,
 ) -> TargetDiff {
     let mut diff = diff_nodes(a, b);
-    let (nodes_a, nodes_b) = (named_nodes(a), named_nodes(b));
-    let changed: std::collections::BTreeSet<_> = nodes_a
+    let nodes_a = named_nodes(a);
+    // The ids, in A, of the nodes B changes.
+    let changed: std::collections::BTreeSet<_> = diff
+        .changed
         .iter()
-        .filter(|(name, ia)| {
-            nodes_b
-                .get(*name)
-                .is_some_and(|ib| a.graph.nodes[**ia].id != b.graph.nodes[*ib].id)
-        })
-        .map(|(_, ia)| a.graph.nodes[*ia].id)
+        .map(|node| a.graph.nodes[nodes_a[&node.name]].id)
         .collect();
     for table in tables_near(&a.path) {
         let Ok(target) = load_target(registry, &table, options) else {
@@ -119,16 +116,7 @@ pub fn diff_points(
         for (r, row) in cells.iter().enumerate() {
             for (c, cell) in row.iter().enumerate() {
                 let Some((index, _)) = cell else { continue };
-                let node = &target.graph.nodes[*index];
-                // A reduce node's first replicate is the node a point's recipe builds.
-                let id = match &spec.reduce {
-                    Some(_) => node
-                        .inputs
-                        .get("r0")
-                        .map(|(i, _)| target.graph.nodes[*i].id),
-                    None => Some(node.id),
-                };
-                if id.is_some_and(|id| changed.contains(&id)) {
+                if cell_recipe_node(&target, spec, *index).is_some_and(|id| changed.contains(&id)) {
                     diff.cells.push(MovedCell {
                         table: crate::recipe::sources::display_path(&table),
                         row: spec.rows[r].label.clone(),
@@ -139,6 +127,24 @@ pub fn diff_points(
         }
     }
     diff
+}
+
+/// The id of the recipe node that fills a table's cell (node `index`): the node itself, or,
+/// in a table with replicates, its reduce node's first replicate, which is what one recipe
+/// built with that replicate's overrides makes.
+fn cell_recipe_node(
+    target: &Target,
+    spec: &crate::recipe::table_file::TableSpec,
+    index: usize,
+) -> Option<crate::store::Digest> {
+    let node = &target.graph.nodes[index];
+    match &spec.reduce {
+        Some(_) => node
+            .inputs
+            .get("r0")
+            .map(|(i, _)| target.graph.nodes[*i].id),
+        None => Some(node.id),
+    }
 }
 
 /// The `tables/*.toml` of the project `near` lies in, sorted.
@@ -260,17 +266,7 @@ fn moved_cells(
                     continue;
                 };
                 let new_id = nodes.get(&cell.node).map(|&i| builder.graph.nodes[i].id);
-                // A table with replicates fills the cell by a reduce node; its first replicate's
-                // node is what the swapped recipe (built with that replicate's overrides) makes.
-                let old_node = &target.graph.nodes[*old_index];
-                let old_id = match &spec.reduce {
-                    Some(_) => old_node
-                        .inputs
-                        .get("r0")
-                        .map(|(index, _)| target.graph.nodes[*index].id),
-                    None => Some(old_node.id),
-                };
-                if new_id != old_id {
+                if new_id != cell_recipe_node(&target, spec, *old_index) {
                     moved.push(MovedCell {
                         table: crate::recipe::sources::display_path(&table),
                         row: row.label.clone(),

@@ -56,9 +56,16 @@ pub fn load_target(
     path: &Path,
     options: &TargetOptions,
 ) -> Result<Target, Box<(Diagnostic, Sources)>> {
+    assemble(path, |sources| load_inner(registry, path, options, sources))
+}
+
+/// A target from what `load` builds with a fresh source map, or its diagnostic with the map.
+fn assemble(
+    path: &Path,
+    load: impl FnOnce(&mut Sources) -> Result<(Graph, TargetKind), Diagnostic>,
+) -> Result<Target, Box<(Diagnostic, Sources)>> {
     let mut sources = Sources::new();
-    let result = load_inner(registry, path, options, &mut sources);
-    match result {
+    match load(&mut sources) {
         Ok((graph, kind)) => Ok(Target {
             path: path.to_path_buf(),
             sources,
@@ -69,16 +76,41 @@ pub fn load_target(
     }
 }
 
+/// The command line's `--set`s, parsed.
+fn cli_overrides(
+    sources: &mut Sources,
+    options: &TargetOptions,
+) -> Result<Vec<Override>, Diagnostic> {
+    options
+        .sets
+        .iter()
+        .map(|set| crate::recipe::overrides::parse_cli_override(sources, set))
+        .collect()
+}
+
+/// A recipe's nodes added to `builder` under `context`, as a recipe target's kind.
+fn recipe_kind(
+    builder: &mut GraphBuilder<'_>,
+    recipe: &crate::recipe::recipe_file::RecipeSpec,
+    context: &str,
+    sources: &Sources,
+) -> Result<TargetKind, Diagnostic> {
+    let nodes = builder.add_recipe(recipe, context)?;
+    let params = recipe
+        .params
+        .to_json()
+        .map(serde_json::Value::Object)
+        .map_err(|e| Diagnostic::at(sources, e.span, e.message))?;
+    Ok(TargetKind::Recipe { nodes, params })
+}
+
 fn load_inner(
     registry: &Registry,
     path: &Path,
     options: &TargetOptions,
     sources: &mut Sources,
 ) -> Result<(Graph, TargetKind), Diagnostic> {
-    let mut overrides: Vec<Override> = Vec::new();
-    for set in &options.sets {
-        overrides.push(crate::recipe::overrides::parse_cli_override(sources, set)?);
-    }
+    let overrides = cli_overrides(sources, options)?;
     if !path.exists() {
         return Err(Diagnostic::new(format!(
             "cannot read `{}`: no such file",
@@ -165,13 +197,8 @@ fn load_inner(
             },
         )?;
         let mut builder = GraphBuilder::new(registry, sources);
-        let nodes = builder.add_recipe(&recipe, &display_path(path))?;
-        let params = recipe
-            .params
-            .to_json()
-            .map(serde_json::Value::Object)
-            .map_err(|e| Diagnostic::at(sources, e.span, e.message))?;
-        Ok((builder.graph, TargetKind::Recipe { nodes, params }))
+        let kind = recipe_kind(&mut builder, &recipe, &display_path(path), sources)?;
+        Ok((builder.graph, kind))
     }
 }
 
@@ -208,15 +235,8 @@ pub fn load_point(
     point: &TablePoint,
     options: &TargetOptions,
 ) -> Result<Target, Box<(Diagnostic, Sources)>> {
-    let mut sources = Sources::new();
-    let result = (|| {
-        let mut overrides: Vec<Override> = Vec::new();
-        for set in &options.sets {
-            overrides.push(crate::recipe::overrides::parse_cli_override(
-                &mut sources,
-                set,
-            )?);
-        }
+    assemble(&point.table, |sources| {
+        let overrides = cli_overrides(sources, options)?;
         if !is_table_file(&point.table) {
             return Err(Diagnostic::new(format!(
                 "`{}` is not a table file (a table has `[[row]]`s)",
@@ -224,12 +244,7 @@ pub fn load_point(
             ))
             .with_hint("name a point of a table as `TABLE:ROW/COLUMN`, as `show` does"));
         }
-        let spec = load_table(
-            &mut sources,
-            &point.table,
-            options.scale.as_deref(),
-            &overrides,
-        )?;
+        let spec = load_table(sources, &point.table, options.scale.as_deref(), &overrides)?;
         let file = display_path(&point.table);
         let row = spec
             .rows
@@ -258,26 +273,11 @@ pub fn load_point(
                 })?
         };
         let replicate = row.cells[column].first();
-        let mut builder = GraphBuilder::new(registry, &sources);
+        let mut builder = GraphBuilder::new(registry, sources);
         let context = format!("{file} › {} › {}", row.label, spec.column_labels[column]);
-        let nodes = builder.add_recipe(&replicate.recipe, &context)?;
-        let params = replicate
-            .recipe
-            .params
-            .to_json()
-            .map(serde_json::Value::Object)
-            .map_err(|e| Diagnostic::at(&sources, e.span, e.message))?;
-        Ok((builder.graph, TargetKind::Recipe { nodes, params }))
-    })();
-    match result {
-        Ok((graph, kind)) => Ok(Target {
-            path: point.table.clone(),
-            sources,
-            graph,
-            kind,
-        }),
-        Err(diagnostic) => Err(Box::new((diagnostic, sources))),
-    }
+        let kind = recipe_kind(&mut builder, &replicate.recipe, &context, sources)?;
+        Ok((builder.graph, kind))
+    })
 }
 
 /// `train_seed=1, task=cup_coaster`: a replicate in node labels.

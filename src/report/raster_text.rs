@@ -47,19 +47,27 @@ pub fn drawable(text: &str) -> String {
     out
 }
 
-/// The width in pixels of `text` drawn at `size`.
-pub fn text_width(text: &str, size: f64) -> f64 {
-    let font = font(size);
-    let glyphs = drawable(text).chars().count() as u32;
-    f64::from(glyphs * (font.character_size.width + font.character_spacing))
+/// The advance of one glyph of `font`, pixels.
+fn glyph_width(font: &MonoFont<'_>) -> u32 {
+    font.character_size.width + font.character_spacing
 }
 
-/// An [`RgbImage`] as a drawing target; pixels outside it are dropped.
-struct Canvas<'a>(&'a mut RgbImage);
+/// The width in pixels of `text` drawn at `size`.
+pub fn text_width(text: &str, size: f64) -> f64 {
+    f64::from(glyph_width(font(size)) * drawable(text).chars().count() as u32)
+}
+
+/// An [`RgbImage`] as a drawing target; pixels outside it are dropped. A turned canvas maps
+/// the text's pixel (u, v) to (x0 + v, y0 − u): its lines run up the image from (x0, y0), the
+/// glyphs' tops towards the left.
+struct Canvas<'a> {
+    image: &'a mut RgbImage,
+    turned_at: Option<(i64, i64)>,
+}
 
 impl OriginDimensions for Canvas<'_> {
     fn size(&self) -> Size {
-        Size::new(self.0.width, self.0.height)
+        Size::new(self.image.width, self.image.height)
     }
 }
 
@@ -71,12 +79,16 @@ impl DrawTarget for Canvas<'_> {
     where
         I: IntoIterator<Item = Pixel<Self::Color>>,
     {
+        let (width, height) = (i64::from(self.image.width), i64::from(self.image.height));
         for Pixel(point, colour) in pixels {
-            if let (Ok(x), Ok(y)) = (u32::try_from(point.x), u32::try_from(point.y))
-                && x < self.0.width
-                && y < self.0.height
-            {
-                self.0.set(x, y, [colour.r(), colour.g(), colour.b()]);
+            let (u, v) = (i64::from(point.x), i64::from(point.y));
+            let (x, y) = match self.turned_at {
+                None => (u, v),
+                Some((x0, y0)) => (x0 + v, y0 - u),
+            };
+            if (0..width).contains(&x) && (0..height).contains(&y) {
+                self.image
+                    .set(x as u32, y as u32, [colour.r(), colour.g(), colour.b()]);
             }
         }
         Ok(())
@@ -104,48 +116,37 @@ pub fn draw_text(
         Anchor::Middle => Alignment::Center,
         Anchor::End => Alignment::Right,
     };
+    // Infallible: the canvas drops what falls outside.
     if !vertical {
         let layout = TextStyleBuilder::new()
             .alignment(alignment)
             .baseline(Baseline::Alphabetic)
             .build();
         let point = Point::new(x.round() as i32, y.round() as i32);
-        // Infallible: the canvas drops what falls outside.
-        let _ = Text::with_text_style(&text, point, style, layout).draw(&mut Canvas(image));
+        let mut canvas = Canvas {
+            image,
+            turned_at: None,
+        };
+        let _ = Text::with_text_style(&text, point, style, layout).draw(&mut canvas);
         return;
     }
-    // Drawn level into a strip, then copied turned: the strip's column u runs up the image
-    // from the anchor, its row v (top to bottom of the glyphs) runs right towards the baseline.
-    let width = text_width(&text, size) as u32;
-    let height = font.character_size.height;
-    let mut strip = RgbImage::filled(width.max(1), height, [0, 0, 0]);
-    let mut mask = RgbImage::filled(width.max(1), height, [0, 0, 0]);
-    let white = MonoTextStyle::new(font, Rgb888::new(255, 255, 255));
-    let top = TextStyleBuilder::new().baseline(Baseline::Top).build();
-    let _ = Text::with_text_style(&text, Point::zero(), white, top).draw(&mut Canvas(&mut mask));
-    let _ = Text::with_text_style(&text, Point::zero(), style, top).draw(&mut Canvas(&mut strip));
+    // Turned: the glyph cells' tops lie `baseline` pixels left of x, the line starts at the
+    // anchor's distance below y.
+    let width = f64::from(glyph_width(font) * text.chars().count() as u32);
     let start = match anchor {
         Anchor::Start => 0.0,
-        Anchor::Middle => f64::from(width) / 2.0,
-        Anchor::End => f64::from(width),
+        Anchor::Middle => width / 2.0,
+        Anchor::End => width,
     };
-    let (x0, y0) = (
-        (x - f64::from(font.baseline)).round() as i64,
-        (y + start).round() as i64,
-    );
-    for v in 0..height {
-        for u in 0..width {
-            if mask.get(u, v) == [0, 0, 0] {
-                continue;
-            }
-            let (px, py) = (x0 + i64::from(v), y0 - i64::from(u));
-            if (0..i64::from(image.width)).contains(&px)
-                && (0..i64::from(image.height)).contains(&py)
-            {
-                image.set(px as u32, py as u32, strip.get(u, v));
-            }
-        }
-    }
+    let mut canvas = Canvas {
+        image,
+        turned_at: Some((
+            (x - f64::from(font.baseline)).round() as i64,
+            (y + start).round() as i64,
+        )),
+    };
+    let top = TextStyleBuilder::new().baseline(Baseline::Top).build();
+    let _ = Text::with_text_style(&text, Point::zero(), style, top).draw(&mut canvas);
 }
 
 #[cfg(test)]

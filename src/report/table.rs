@@ -160,6 +160,17 @@ pub fn check_templates(
     {
         parse_template(template)?;
     }
+    check_delta_placement(format)?;
+    match format.decimals {
+        Some(d) if d > MAX_DECIMALS => {
+            Err(format!("format.decimals = {d}: at most {MAX_DECIMALS}"))
+        }
+        _ => Ok(()),
+    }
+}
+
+/// Per-column deltas leave no room for summary columns.
+fn check_delta_placement(format: &TableFormat) -> Result<(), String> {
     if format.deltas == DeltaPlacement::Columns && format.mean {
         return Err(
             "format.deltas = \"columns\" writes each delta in its column and no summary \
@@ -167,12 +178,15 @@ pub fn check_templates(
                 .into(),
         );
     }
-    match format.decimals {
-        Some(d) if d > MAX_DECIMALS => {
-            Err(format!("format.decimals = {d}: at most {MAX_DECIMALS}"))
-        }
-        _ => Ok(()),
-    }
+    Ok(())
+}
+
+/// The field a table's figure draws and its summaries use: [`summary_field`] of the table's
+/// template.
+fn drawn_field(table: &TableData) -> Result<String, String> {
+    let template = table.format.value.as_deref().unwrap_or("{value}");
+    summary_field(table, &parse_template(template)?)
+        .ok_or_else(|| "the table's cells have no field to draw".to_string())
 }
 
 fn parse_template(template: &str) -> Result<Vec<Piece>, String> {
@@ -456,9 +470,7 @@ pub fn render(table: &TableData) -> Result<Rendered, String> {
         means.push(mean);
     }
     let references = references(table)?;
-    if table.format.deltas == DeltaPlacement::Columns {
-        check_templates(&table.format, &table.column_templates)?;
-    }
+    check_delta_placement(&table.format)?;
     let column_deltas = match (&summary_field, table.format.deltas) {
         (Some(name), DeltaPlacement::Columns) => Some(
             (0..table.rows.len())

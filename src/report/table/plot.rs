@@ -4,7 +4,7 @@
 
 use super::super::figure::{Bar, BarChart, BarGroup, Figure, Layout, Series};
 use super::super::heat_map::{ColourScale, HeatCell, HeatMap, HeatRow};
-use super::{DeltaPlacement, MISSING, Rendered, TableData, field, parse_template, summary_field};
+use super::{DeltaPlacement, MISSING, Rendered, TableData, drawn_field, field};
 use serde::{Deserialize, Serialize};
 
 /// A table drawn as a figure (the `report.table` node then also writes `png` and `svg`).
@@ -83,9 +83,7 @@ pub(super) fn heat_map_of(
     rendered: &Rendered,
     figure: &TableFigure,
 ) -> Result<HeatMap, String> {
-    let template = table.format.value.as_deref().unwrap_or("{value}");
-    let name = summary_field(table, &parse_template(template)?)
-        .ok_or("the table's cells have no field to draw")?;
+    let name = drawn_field(table)?;
     let deltas = table.format.deltas == DeltaPlacement::Columns;
     let mut rows = Vec::new();
     for (r, row) in table.rows.iter().enumerate() {
@@ -147,9 +145,7 @@ fn figure_of(table: &TableData, figure: &TableFigure) -> Result<Figure, String> 
             table.rows.len()
         ));
     }
-    let template = table.format.value.as_deref().unwrap_or("{value}");
-    let name = summary_field(table, &parse_template(template)?)
-        .ok_or("the table's cells have no field to draw")?;
+    let name = drawn_field(table)?;
     let series = table
         .rows
         .iter()
