@@ -56,6 +56,16 @@ outputs = { result = "r.txt" }
         text.contains("first divergent node: recipes/random.toml › noisy  [exec]"),
         "{text}"
     );
+    // The two digests of the random output are 12 hex digits that are all decimal about once in
+    // 280 runs, which the shared filter leaves alone (it cannot tell them from numbers): redact
+    // this line's digests whatever their digits.
+    let text: String = text
+        .lines()
+        .map(|line| match line.split_once("result: ") {
+            Some((indent, _)) => format!("{indent}result: [SHORT] → [SHORT]\n"),
+            None => format!("{line}\n"),
+        })
+        .collect();
     insta::assert_snapshot!("verify_non_deterministic", text);
 }
 
