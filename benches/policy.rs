@@ -54,7 +54,7 @@ fn dataset(config: &ModelConfig) -> PolicyDataset {
                         .map(|_| rng.random_range(0.0..1.0))
                         .collect(),
                 ),
-                ee_pixel: None,
+                ee_normalized: None,
                 proprio: Some(
                     (0..config.proprio_dim)
                         .map(|_| rng.random_range(0.0..1.0))

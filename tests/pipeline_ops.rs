@@ -278,35 +278,6 @@ n_real = 2
 }
 
 #[test]
-fn project_proprio_gives_one_in_frame_target_per_step() {
-    let built = build(&[
-        TELEOP,
-        r#"
-[node.proprio]
-op = "geometry.project_proprio"
-in = { episodes = "teleop.episodes", camera = "camera.out" }
-"#,
-    ]);
-    let records = waypoint_tree::read_waypoint_tree(&built.path("proprio", "waypoints")).unwrap();
-    assert_eq!(records.len(), 3);
-    assert_eq!(records[0].id, "cube_pad-0000");
-    for record in &records {
-        assert_eq!(record.horizon, 8);
-        assert_eq!(record.targets.len(), record.ee_position_m.len());
-        assert!(record.valid.iter().all(|v| *v));
-        for target in &record.targets {
-            assert_eq!(target.len(), 16);
-            assert!(target.iter().all(|x| (0.0..=1.0).contains(x)));
-        }
-        // y^r_t's first point is the next step's projected EE position.
-        let next = record.ee_normalized[1].unwrap();
-        assert!((record.targets[0][0] - next[0]).abs() < 1e-12);
-        assert!((record.targets[0][1] - next[1]).abs() < 1e-12);
-    }
-    assert_bitwise_in_a_fresh_store(&built);
-}
-
-#[test]
 fn human_demos_derive_and_generate_fit_together() {
     let built = build(&[
         DEMOS,
@@ -344,13 +315,12 @@ image_height = 8
     assert_eq!(records.len(), 2);
     assert_eq!(records[0].id, entries[0].meta.id);
     for record in &records {
-        assert_eq!(record.targets.len(), 81);
-        let valid = record.valid.iter().filter(|v| **v).count();
-        assert!(valid >= 75, "{valid} valid targets");
-        for (target, ok) in record.targets.iter().zip(&record.valid) {
-            if *ok {
-                assert!(target.iter().all(|x| (0.0..=1.0).contains(x)), "{target:?}");
-            }
+        assert_eq!(record.ee_normalized.len(), 81);
+        assert_eq!(record.ee_position_m.len(), 81);
+        let seen = record.ee_normalized.iter().flatten().count();
+        assert!(seen >= 75, "{seen} projected frames");
+        for point in record.ee_normalized.iter().flatten() {
+            assert!(point.iter().all(|x| (0.0..=1.0).contains(x)), "{point:?}");
         }
     }
     let report: serde_json::Value =

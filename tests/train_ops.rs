@@ -7,7 +7,6 @@
 
 use crate::support::Project;
 use gra_repro::episode::action_chunks::episode_delta_actions;
-use gra_repro::episode::waypoint_projection::project_base_point;
 use gra_repro::episode::{
     ChunkParams, RealDatasetParams, SynDatasetParams, SynVideo, TailRule, build_real_dataset,
     build_syn_dataset,
@@ -51,12 +50,12 @@ fn data_files() -> &'static BTreeMap<&'static str, Vec<u8>> {
                 video_id: e.meta.episode_id.clone(),
                 instruction: e.meta.instruction.clone(),
                 frames: e.steps.iter().map(|s| s.image.clone()).collect(),
-                ee_pixels: e
+                ee_normalized: e
                     .steps
                     .iter()
                     .map(|s| {
                         let p = s.ee_pose.translation.vector;
-                        project_base_point(&e.camera, &Point3::from(p))
+                        e.camera.project_normalized(&Point3::from(p)).coordinates()
                     })
                     .collect(),
                 pseudo_actions: Some(episode_delta_actions(e)),
@@ -113,44 +112,38 @@ path = "{root}/cameras/d435_third_person.toml"
 [node.pretrain]
 op = "train.pretrain"
 in = {{ images = "syn.out", images_2 = "real.out" }}
+train = {{ steps = 30, batch_size = 8 }}
 model = {MODEL}
-steps = 30
-batch_size = 8
 
 [node.stage1]
 op = "train.stage1"
 in = {{ init = "pretrain.model", syn = "syn.out" }}
-steps = 300
-batch_size = 8
-optimizer = {{ lr = 3e-3, warmup_steps = 5 }}
+train = {{ steps = 300, batch_size = 8, optimizer = {{ lr = 3e-3, warmup_steps = 5 }} }}
 
 [node.stage2]
 op = "train.stage2"
 in = {{ init = "stage1.model", real = "real.out", stats = "stats.out" }}
-steps = 60
-batch_size = 8
-optimizer = {{ lr = 3e-3, warmup_steps = 5 }}
+train = {{ steps = 60, batch_size = 8, optimizer = {{ lr = 3e-3, warmup_steps = 5 }} }}
+anchor_weight = 0.5
 
 [node.no_anchor]
 op = "train.stage2"
 in = {{ init = "stage1.model", real = "real.out" }}
+train = {{ steps = 10, batch_size = 8 }}
 anchor_weight = 0.0
-steps = 10
-batch_size = 8
 
 [node.stage1_delta]
 op = "train.stage1"
 in = {{ init = "pretrain.model", syn = "syn.out", stats = "stats.out" }}
+train = {{ steps = 10, batch_size = 8 }}
 aux_target = "retargeted_actions"
-steps = 10
-batch_size = 8
 
 [node.no_geometric_path]
 op = "train.stage2"
 in = {{ init = "stage1_delta.model", real = "real.out" }}
+train = {{ steps = 10, batch_size = 8 }}
 aux_target = "retargeted_actions"
-steps = 10
-batch_size = 8
+anchor_weight = 0.5
 
 [node.idm]
 op = "train.idm"
@@ -165,15 +158,13 @@ in = {{ idm = "idm.idm", syn = "syn.out" }}
 [node.dreamgen]
 op = "train.bc"
 in = {{ init = "pretrain.model", real = "real.out", syn = "pseudo.dataset" }}
-steps = 10
-batch_size = 8
+train = {{ steps = 10, batch_size = 8 }}
 
 [node.mimicdreamer]
 op = "train.bc"
 in = {{ init = "pretrain.model", real = "real.out", syn = "syn.out" }}
+train = {{ steps = 10, batch_size = 8 }}
 synthetic_fraction = 0.25
-steps = 10
-batch_size = 8
 
 [node.eval]
 op = "eval.closed_loop"
@@ -291,10 +282,10 @@ fn every_training_eval_and_diagnostic_op_runs_with_real_content_and_rebuilds_bit
 
     // Losses fall on their own data.
     let stage1 = losses("stage1");
-    assert!(term(&stage1, "waypoint_l2", "last") < term(&stage1, "waypoint_l2", "first"));
+    assert!(term(&stage1, "aux_l2", "last") < term(&stage1, "aux_l2", "first"));
     let stage2 = losses("stage2");
     assert!(term(&stage2, "action_l1", "last") < term(&stage2, "action_l1", "first"));
-    assert!(stage2["terms"]["waypoint_l2"].is_object());
+    assert!(stage2["terms"]["anchor_l2"].is_object());
     let pretrain = losses("pretrain");
     assert!(
         term(&pretrain, "reconstruction_l1", "last")
@@ -302,7 +293,7 @@ fn every_training_eval_and_diagnostic_op_runs_with_real_content_and_rebuilds_bit
     );
     // The ablations change what they should: no anchor term at λ = 0; the delta-action h_2D
     // is K × 7 = 56 wide.
-    assert!(losses("no_anchor")["terms"].get("waypoint_l2").is_none());
+    assert!(losses("no_anchor")["terms"].get("anchor_l2").is_none());
     let tree = tree_files(&project, "store-a", &output("no_geometric_path", "model"));
     let config: serde_json::Value = serde_json::from_slice(&tree["config.json"]).unwrap();
     assert_eq!(config["aux_output_dim"], 56);
@@ -475,6 +466,7 @@ path = "../real.gradset"
 [node.stage2]
 op = "train.stage2"
 in = { init = "stats.out", real = "real.out" }
+anchor_weight = 0.5
 "#,
     );
     let output = project.run(&["--quiet", "run", "recipes/bad.toml"]);
@@ -499,6 +491,35 @@ anchor_weight = -1.0
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("anchor_weight"), "{stderr}");
+    // The shared schedule is one nested table, located at its field; λ has no code default.
+    for (params, place, what) in [
+        (
+            "anchor_weight = 0.5\ntrain = { steps = 0 }",
+            "train.steps",
+            "must be at least 1",
+        ),
+        (
+            "anchor_weight = 0.5\ntrain = { stpes = 3 }",
+            "train",
+            "stpes",
+        ),
+        ("train = { steps = 3 }", "anchor_weight", "missing field"),
+    ] {
+        project.write(
+            "recipes/bad_train.toml",
+            &format!(
+                "[node.real]\nop = \"source\"\npath = \"../real.gradset\"\n[node.stage2]\n\
+                 op = \"train.stage2\"\nin = {{ init = \"real.out\", real = \"real.out\" }}\n{params}\n"
+            ),
+        );
+        let output = project.run(&["--quiet", "run", "recipes/bad_train.toml"]);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{stderr}");
+        assert!(
+            stderr.contains(place) && stderr.contains(what),
+            "{params}: {stderr}"
+        );
+    }
     project.write(
         "recipes/bad_recorded.toml",
         r#"[node.trials]
@@ -530,15 +551,14 @@ path = "../stats.json"
 [node.pretrain]
 op = "train.pretrain"
 in = {{ images = "real.out" }}
+train = {{ steps = 4, batch_size = 8 }}
 model = {MODEL}
-steps = 4
-batch_size = 8
 
 [node.stage2]
 op = "train.stage2"
 in = {{ init = "pretrain.model", real = "real.out", stats = "stats.out" }}
-steps = 4
-batch_size = 8
+train = {{ steps = 4, batch_size = 8 }}
+anchor_weight = 0.5
 "#
     )
 }
@@ -563,7 +583,7 @@ fn damaged_training_inputs_are_never_trained_on_and_the_next_run_heals() {
     }
     project.write("recipes/damage.toml", &damage_recipe());
     // A second setting of Stage 2 is what trains on the damaged inputs (the first one is cached).
-    let changed = ["--set", "node.stage2.steps=5"];
+    let changed = ["--set", "node.stage2.train.steps=5"];
     let reference = run_json(&project, "clean", "recipes/damage.toml");
     let clean_store = project.path().join("clean");
     let clean_store = clean_store.to_str().unwrap();

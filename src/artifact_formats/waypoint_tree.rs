@@ -1,25 +1,17 @@
-//! A folder of waypoint targets, one `<id>.json` per episode or video (y^s from
-//! `geometry.derive_waypoints`, y^r from `geometry.project_proprio`), with the end-effector
-//! path they come from. Layout of `targets` as in `geometry::waypoints`: per frame
-//! [u_{t+1}, v_{t+1}, …, u_{t+K}, v_{t+K}] in normalized image coordinates (u/width,
-//! v/height), the last frame repeated past the end, zeros where `valid` is false.
+//! A folder of projected end-effector paths, one `<id>.json` per episode or video (the EE
+//! path that `geometry.derive_waypoints` replays from a hand track), from which the synthetic
+//! dataset builds the targets y^s (`geometry::waypoints_from_normalized`). `ee_normalized` is
+//! in normalized image coordinates as `camera::projection` defines them.
 
 use super::{FormatError, read_json, sorted_entries, write_json};
-use crate::camera::Camera;
-use crate::geometry::Waypoints;
-use nalgebra::{Isometry3, Point3};
+use nalgebra::Isometry3;
 use std::path::Path;
 
-/// One episode's waypoints.
+/// One episode's projected EE path.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WaypointRecord {
     pub id: String,
-    /// K.
-    pub horizon: usize,
-    /// One entry per frame, 2K numbers.
-    pub targets: Vec<Vec<f64>>,
-    pub valid: Vec<bool>,
     /// End-effector (TCP) position per frame, base frame, metres.
     pub ee_position_m: Vec<[f64; 3]>,
     /// That position projected, normalized image coordinates; `null` behind the camera.
@@ -29,28 +21,18 @@ pub struct WaypointRecord {
 }
 
 impl WaypointRecord {
-    /// The record of an EE path through `camera`.
+    /// The record of a replayed EE path and its projection.
     pub fn new(
         id: &str,
-        waypoints: Waypoints,
         ee_poses: &[Isometry3<f64>],
+        ee_normalized: Vec<Option<[f64; 2]>>,
         gripper_width_m: Vec<f64>,
-        camera: &Camera,
     ) -> Self {
-        let ee_position_m: Vec<[f64; 3]> = ee_poses
-            .iter()
-            .map(|p| p.translation.vector.into())
-            .collect();
-        let ee_normalized = ee_position_m
-            .iter()
-            .map(|p| camera.project_normalized(&Point3::from(*p)).coordinates())
-            .collect();
         Self {
             id: id.to_string(),
-            horizon: waypoints.horizon,
-            targets: waypoints.targets,
-            valid: waypoints.valid,
-            ee_position_m,
+            ee_position_m: (ee_poses.iter())
+                .map(|p| p.translation.vector.into())
+                .collect(),
             ee_normalized,
             gripper_width_m,
         }

@@ -14,7 +14,7 @@ pub mod projection;
 pub use calibration::{CalibrationParams, CalibrationResult, calibrate};
 pub use error::CameraError;
 pub use look_at::look_at;
-pub use projection::Projection;
+pub use projection::{Projection, brown_conrady, normalized_to_pixel, pixel_to_normalized};
 
 use nalgebra::Isometry3;
 

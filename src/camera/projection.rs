@@ -4,11 +4,18 @@
 //!   x_d = x(1 + k1 r² + k2 r⁴ + k3 r⁶) + 2 p1 x y + p2 (r² + 2x²),
 //!   y_d = y(1 + k1 r² + k2 r⁴ + k3 r⁶) + p1 (r² + 2y²) + 2 p2 x y,
 //!   u = fx x_d + cx,  v = fy y_d + cy   (pixels; (0, 0) is the centre of the top-left pixel).
-//! Normalized image coordinates are (u / width, v / height). Points with Z ≤ `MIN_DEPTH_M`
-//! are `Projection::Behind` and get no pixel.
+//! [`brown_conrady`] is the one implementation of the distortion (the renderer's f32 inner
+//! loop calls it too). Points with Z ≤ `MIN_DEPTH_M` are `Projection::Behind` and get no pixel.
+//!
+//! **Normalized image coordinates** (the waypoints y_t, the EE position of a training row, the
+//! overlays): n = ((u + ½)/W, (v + ½)/H), so the image's outer edges lie at 0 and 1 and the
+//! centre of pixel (i, j) at ((i + ½)/W, (j + ½)/H). Resizing a camera keeps pixel centres
+//! aligned (`world::render::camera_at_resolution`: c' = (c + ½)s − ½), so a point has the same
+//! normalized coordinates at every resolution of the same camera. [`pixel_to_normalized`] and
+//! [`normalized_to_pixel`] are the only conversions; docs/formats.md refers here.
 
 use super::Camera;
-use nalgebra::{Matrix2, Point3, Vector2, Vector3};
+use nalgebra::{Matrix2, Point3, RealField, Vector2, Vector3};
 
 /// Points closer to the image plane than this (metres along the optical axis) are "behind".
 pub const MIN_DEPTH_M: f64 = 1e-6;
@@ -43,11 +50,11 @@ impl Camera {
         self.project_camera_point(&self.to_camera_frame(point_base))
     }
 
-    /// Base-frame point → normalized image coordinates (u / width, v / height).
+    /// Base-frame point → normalized image coordinates (module doc).
     pub fn project_normalized(&self, point_base: &Point3<f64>) -> Projection {
         match self.project_pixel(point_base) {
-            Projection::InFront([u, v]) => {
-                Projection::InFront([u / f64::from(self.width), v / f64::from(self.height)])
+            Projection::InFront(pixel) => {
+                Projection::InFront(pixel_to_normalized(pixel, self.width, self.height))
             }
             Projection::Behind => Projection::Behind,
         }
@@ -89,14 +96,8 @@ impl Camera {
 
     /// Brown–Conrady distortion of ideal normalized coordinates (formula in the module doc).
     pub fn distort(&self, xy: &Vector2<f64>) -> Vector2<f64> {
-        let [k1, k2, p1, p2, k3] = self.distortion;
-        let (x, y) = (xy.x, xy.y);
-        let r2 = x * x + y * y;
-        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-        Vector2::new(
-            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
-            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
-        )
+        let [x, y] = brown_conrady(self.distortion, [xy.x, xy.y]);
+        Vector2::new(x, y)
     }
 
     /// ∂distort/∂(x, y), for Newton's method in `undistort`.
@@ -148,6 +149,31 @@ impl Camera {
         let point_camera = Point3::from(ray * (depth_m / ray.z));
         self.base_T_camera * point_camera
     }
+}
+
+/// Brown–Conrady distortion [k1, k2, p1, p2, k3] of the ideal coordinates (x, y) = (X/Z, Y/Z)
+/// (formula in the module doc), in f64 for the geometry and in f32 for the renderer's inner
+/// loop. With all coefficients 0 it returns (x, y) unchanged in value.
+#[inline]
+pub fn brown_conrady<T: RealField + Copy>(distortion: [T; 5], [x, y]: [T; 2]) -> [T; 2] {
+    let [k1, k2, p1, p2, k3] = distortion;
+    let (one, two) = (T::one(), T::one() + T::one());
+    let r2 = x * x + y * y;
+    let radial = one + r2 * (k1 + r2 * (k2 + r2 * k3));
+    [
+        x * radial + two * p1 * x * y + p2 * (r2 + two * x * x),
+        y * radial + p1 * (r2 + two * y * y) + two * p2 * x * y,
+    ]
+}
+
+/// Pixel (u, v) of a `width` × `height` image → normalized image coordinates (module doc).
+pub fn pixel_to_normalized([u, v]: [f64; 2], width: u32, height: u32) -> [f64; 2] {
+    [(u + 0.5) / f64::from(width), (v + 0.5) / f64::from(height)]
+}
+
+/// Normalized image coordinates → pixel (u, v) of a `width` × `height` image (module doc).
+pub fn normalized_to_pixel([x, y]: [f64; 2], width: u32, height: u32) -> [f64; 2] {
+    [x * f64::from(width) - 0.5, y * f64::from(height) - 0.5]
 }
 
 #[cfg(test)]
@@ -231,7 +257,28 @@ mod tests {
             .coordinates()
             .unwrap();
         assert!(
-            (ahead[0] - 321.5 / 640.0).abs() < 1e-12 && (ahead[1] - 238.7 / 480.0).abs() < 1e-12
+            (ahead[0] - 322.0 / 640.0).abs() < 1e-12 && (ahead[1] - 239.2 / 480.0).abs() < 1e-12
         );
+    }
+
+    #[test]
+    fn normalized_coordinates_span_the_image_and_invert() {
+        assert_eq!(pixel_to_normalized([-0.5, 479.5], 640, 480), [0.0, 1.0]);
+        assert_eq!(pixel_to_normalized([319.5, 239.5], 640, 480), [0.5, 0.5]);
+        assert_eq!(normalized_to_pixel([0.5, 0.5], 64, 64), [31.5, 31.5]);
+        let camera = distorted_camera();
+        let point = camera.unproject([100.25, 300.75], 1.3);
+        let n = camera.project_normalized(&point).coordinates().unwrap();
+        let pixel = normalized_to_pixel(n, 640, 480);
+        assert!((pixel[0] - 100.25).abs() < 1e-9 && (pixel[1] - 300.75).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_f32_distortion_is_the_f64_one_in_f32() {
+        let k = [0.12, -0.25, 0.001, -0.0015, 0.09];
+        let [x, y] = brown_conrady(k, [0.3, -0.2]);
+        let [xf, yf] = brown_conrady(k.map(|c| c as f32), [0.3f32, -0.2]);
+        assert!((f64::from(xf) - x).abs() < 1e-6 && (f64::from(yf) - y).abs() < 1e-6);
+        assert_eq!(brown_conrady([0.0; 5], [0.3, -0.0]), [0.3, 0.0]);
     }
 }

@@ -98,6 +98,18 @@ impl ParamsError {
         }
     }
 
+    /// A problem at a nested field, e.g. `["train", "steps"]`.
+    pub fn at_path(fields: &[&str], message: impl Into<String>) -> Self {
+        Self {
+            path: fields
+                .iter()
+                .map(|f| PathStep::Key(f.to_string()))
+                .collect(),
+            message: message.into(),
+            hint: None,
+        }
+    }
+
     pub fn with_hint(mut self, hint: impl Into<String>) -> Self {
         self.hint = Some(hint.into());
         self

@@ -23,7 +23,6 @@ pub mod ros2_messages;
 pub mod syn_dataset;
 pub mod synthetic;
 pub mod training_dataset;
-pub mod waypoint_projection;
 
 pub use action_chunks::{ChunkParams, TailRule, episode_delta_actions};
 pub use action_normalization::{ActionStats, GripperMode, NormalizationParams};

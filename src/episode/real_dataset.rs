@@ -3,9 +3,10 @@
 //! see [`is_idle_step`]) with: the frame at t
 //! resized to the model resolution, the instruction id, the normalized chunk of L actions
 //! starting at t, the K future waypoints y^r_t = (p_{t+1} … p_{t+K}) — the recorded EE
-//! positions projected through the camera, in normalized image coordinates, the last step
-//! repeated past the end (the arm rests there), the current EE pixel (camera pixels) and the
-//! robot state at t (`proprio`).
+//! positions projected through the camera by the one waypoint function
+//! (`geometry::waypoints_from_normalized`), the last step repeated past the end (the arm rests
+//! there), the current EE position (normalized image coordinates) and the robot state at t
+//! (`proprio`).
 
 use super::Episode;
 use super::action_chunks::{ChunkParams, chunk_starts, episode_delta_actions, normalized_chunk};
@@ -14,8 +15,10 @@ use super::error::EpisodeError;
 use super::frame_resize::resize_area_into;
 use super::proprio::{PROPRIO_DIM, proprio_vector};
 use super::training_dataset::{DatasetInfo, DatasetKind, RealDataset, TrainingDataset};
-use super::waypoint_projection::{normalized_image_coords, project_base_point};
 use crate::camera::Camera;
+use crate::geometry::{
+    DEFAULT_HORIZON, ImagePath, Waypoints, project_path, waypoints_from_normalized,
+};
 use nalgebra::Point3;
 use rayon::prelude::*;
 
@@ -46,7 +49,7 @@ impl Default for RealDatasetParams {
         Self {
             image_width: 96,
             image_height: 96,
-            horizon: 8,
+            horizon: DEFAULT_HORIZON,
             chunk: ChunkParams::default(),
             normalization: NormalizationParams::default(),
             skip_idle: true,
@@ -96,16 +99,45 @@ pub(crate) fn check_resolution(
     Ok(())
 }
 
-/// Pixel of the EE of `episode` at `step`, or an error naming both.
-fn ee_pixel(camera: &Camera, episode: &Episode, step: usize) -> Result<[f64; 2], EpisodeError> {
-    let p = episode.steps[step].ee_pose.translation.vector;
-    project_base_point(camera, &Point3::from(p)).ok_or_else(|| EpisodeError::BadParameter {
+/// The recorded EE path of `episode` in normalized image coordinates and its waypoints y^r.
+fn episode_waypoints(
+    camera: &Camera,
+    episode: &Episode,
+    horizon: usize,
+) -> Result<(ImagePath, Waypoints), EpisodeError> {
+    let positions: Vec<Point3<f64>> = (episode.steps.iter())
+        .map(|step| step.ee_pose.translation.vector.into())
+        .collect();
+    let path = project_path(&positions, camera);
+    let waypoints =
+        waypoints_from_normalized(&path, horizon).map_err(|e| EpisodeError::BadParameter {
+            name: "horizon",
+            detail: e.to_string(),
+        })?;
+    Ok((path, waypoints))
+}
+
+/// The error for a sample at `step` whose EE, or one of its K future EE positions, has no image
+/// position: it names the first such step.
+fn not_in_front(
+    episode: &Episode,
+    path: &[Option<[f64; 2]>],
+    step: usize,
+    horizon: usize,
+) -> EpisodeError {
+    let last = path.len().saturating_sub(1);
+    let bad = (0..=horizon)
+        .map(|k| (step + k).min(last))
+        .find(|&s| path[s].is_none())
+        .unwrap_or(step);
+    let p = episode.steps[bad].ee_pose.translation.vector;
+    EpisodeError::BadParameter {
         name: "camera",
         detail: format!(
-            "episode `{}` step {step}: the EE at ({:.3}, {:.3}, {:.3}) m is not in front of the camera",
+            "episode `{}` step {bad}: the EE at ({:.3}, {:.3}, {:.3}) m is not in front of the camera",
             episode.meta.episode_id, p.x, p.y, p.z
         ),
-    })
+    }
 }
 
 /// Normalization statistics over all raw transitions of `episodes`.
@@ -160,7 +192,7 @@ pub fn build_real_dataset(
                 dataset.info.instructions.len() - 1
             }
         };
-        let last = episode.steps.len().saturating_sub(1);
+        let (path, waypoints) = episode_waypoints(camera, episode, params.horizon)?;
         for t in chunk_starts(actions.len(), &params.chunk) {
             if params.skip_idle && is_idle_step(episode, &actions, t) {
                 continue;
@@ -172,13 +204,10 @@ pub fn build_real_dataset(
             for chunk_action in normalized_chunk(&actions, t, &params.chunk, &stats)? {
                 dataset.actions.extend_from_slice(&chunk_action);
             }
-            for j in 1..=params.horizon {
-                let future = ee_pixel(camera, episode, (t + j).min(last))?;
-                let n = normalized_image_coords(future, camera.width, camera.height);
-                dataset.waypoints.extend([n[0] as f32, n[1] as f32]);
-            }
-            let now = ee_pixel(camera, episode, t)?;
-            dataset.ee_pixel.extend([now[0] as f32, now[1] as f32]);
+            let now = (path[t].filter(|_| waypoints.valid[t]))
+                .ok_or_else(|| not_in_front(episode, &path, t, params.horizon))?;
+            (dataset.waypoints).extend(waypoints.targets[t].iter().map(|&x| x as f32));
+            dataset.ee_normalized.extend([now[0] as f32, now[1] as f32]);
             let step = &episode.steps[t];
             dataset
                 .proprio
@@ -262,13 +291,18 @@ mod tests {
         }
         assert!(chunk.iter().all(|v| (-1.0..=1.0).contains(v)));
         // y^r: K = 8 future EE positions projected; the first is step 6's pixel.
-        let px6 = ee_pixel(&camera, &episodes[1], 6).unwrap();
+        let pixel = |step: usize| {
+            let p = episodes[1].steps[step].ee_pose.translation.vector;
+            camera.project_pixel(&p.into()).coordinates().unwrap()
+        };
+        let px6 = pixel(6);
         let w = d.sample_waypoints(i);
         assert_eq!(w.len(), 16);
         assert!((w[0] as f64 - (px6[0] + 0.5) / camera.width as f64).abs() < 1e-6);
         assert!((w[1] as f64 - (px6[1] + 0.5) / camera.height as f64).abs() < 1e-6);
-        let px5 = ee_pixel(&camera, &episodes[1], 5).unwrap();
-        assert_eq!(d.ee_pixel[2 * i], px5[0] as f32);
+        let px5 = pixel(5);
+        let now = crate::camera::pixel_to_normalized(px5, camera.width, camera.height);
+        assert_eq!(&d.ee_normalized[2 * i..2 * i + 2], &now.map(|x| x as f32));
         // The synthetic frames draw the EE disc at its projection: the pixel there is red.
         let frame = &episodes[1].steps[5].image;
         assert_eq!(

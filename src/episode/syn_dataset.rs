@@ -1,10 +1,10 @@
 //! Builds the synthetic dataset from generated videos: frames resized to the model resolution,
-//! waypoints y^s derived by the geometric path (given per frame as the EE pixel in the video's
-//! own resolution, `None` where the path lost the hand), and optional pseudo-actions (IDM or
-//! retargeted deltas, for the DreamGen- and MimicDreamer-style baselines) chunked and
-//! normalized like real actions. A frame becomes a sample when it and its K future waypoints
-//! are known (the last frame repeated past the end) and, with pseudo-actions, when it starts a
-//! chunk.
+//! waypoints y^s from the EE path the geometric path replayed (given per frame in normalized
+//! image coordinates, `None` where it fell behind the camera) through the one waypoint function
+//! `geometry::waypoints_from_normalized`, and optional pseudo-actions (IDM or retargeted deltas,
+//! for the DreamGen- and MimicDreamer-style baselines) chunked and normalized like real
+//! actions. A frame becomes a sample when it and its K future waypoints are known (the last
+//! frame repeated past the end) and, with pseudo-actions, when it starts a chunk.
 
 use super::action_chunks::{ChunkParams, chunk_starts, normalized_chunk};
 use super::action_normalization::{ActionStats, NormalizationParams};
@@ -12,7 +12,7 @@ use super::error::EpisodeError;
 use super::frame_resize::resize_area_into;
 use super::real_dataset::check_resolution;
 use super::training_dataset::{DatasetInfo, DatasetKind, SynDataset, TrainingDataset};
-use super::waypoint_projection::normalized_image_coords;
+use crate::geometry::{DEFAULT_HORIZON, waypoints_from_normalized};
 use crate::image::RgbImage;
 use rayon::prelude::*;
 
@@ -22,8 +22,8 @@ pub struct SynVideo {
     pub video_id: String,
     pub instruction: String,
     pub frames: Vec<RgbImage>,
-    /// EE pixel per frame (pixels of the video's resolution), `None` where unknown.
-    pub ee_pixels: Vec<Option<[f64; 2]>>,
+    /// EE position per frame in normalized image coordinates, `None` where unknown.
+    pub ee_normalized: Vec<Option<[f64; 2]>>,
     /// `frames.len() − 1` pseudo delta actions, if the method uses them.
     pub pseudo_actions: Option<Vec<[f64; 7]>>,
 }
@@ -36,7 +36,7 @@ pub struct SynDatasetParams {
     pub image_width: u32,
     /// Model input height (default 96).
     pub image_height: u32,
-    /// Waypoint horizon K (default 8).
+    /// Waypoint horizon K (default 8, the paper's).
     pub horizon: usize,
     /// Chunking of pseudo-actions (ignored without them).
     pub chunk: ChunkParams,
@@ -48,7 +48,7 @@ impl Default for SynDatasetParams {
         Self {
             image_width: 96,
             image_height: 96,
-            horizon: 8,
+            horizon: DEFAULT_HORIZON,
             chunk: ChunkParams::default(),
             normalization: NormalizationParams::default(),
         }
@@ -79,13 +79,13 @@ pub fn build_syn_dataset(
                 "pseudo-actions must be given for all videos or none".into(),
             ));
         }
-        if v.frames.is_empty() || v.ee_pixels.len() != v.frames.len() {
+        if v.frames.is_empty() || v.ee_normalized.len() != v.frames.len() {
             return Err(bad_video(
                 v,
                 format!(
-                    "{} frames and {} EE pixels (need one per frame, ≥ 1)",
+                    "{} frames and {} EE positions (need one per frame, ≥ 1)",
                     v.frames.len(),
-                    v.ee_pixels.len()
+                    v.ee_normalized.len()
                 ),
             ));
         }
@@ -148,27 +148,22 @@ pub fn build_syn_dataset(
                 dataset.info.instructions.len() - 1
             }
         };
-        let last = video.frames.len() - 1;
+        let waypoints = waypoints_from_normalized(&video.ee_normalized, params.horizon)
+            .map_err(|e| bad_video(video, e.to_string()))?;
         let starts: Vec<usize> = match (&video.pseudo_actions, &stats) {
             (Some(actions), Some(_)) => chunk_starts(actions.len(), &params.chunk),
             _ => (0..video.frames.len()).collect(),
         };
         for t in starts {
-            let future: Option<Vec<[f64; 2]>> = (1..=params.horizon)
-                .map(|j| video.ee_pixels[(t + j).min(last)])
-                .collect();
-            let (Some(now), Some(future)) = (video.ee_pixels[t], future) else {
+            let Some(now) = video.ee_normalized[t].filter(|_| waypoints.valid[t]) else {
                 continue;
             };
             samples.push((e, t));
             dataset.episode_index.push(e as u32);
             dataset.step_index.push(t as u32);
             dataset.instruction_id.push(id as u32);
-            for p in future {
-                let n = normalized_image_coords(p, width, height);
-                dataset.waypoints.extend([n[0] as f32, n[1] as f32]);
-            }
-            dataset.ee_pixel.extend([now[0] as f32, now[1] as f32]);
+            (dataset.waypoints).extend(waypoints.targets[t].iter().map(|&x| x as f32));
+            dataset.ee_normalized.extend([now[0] as f32, now[1] as f32]);
             if let (Some(actions), Some(stats)) = (&video.pseudo_actions, &stats) {
                 for a in normalized_chunk(actions, t, &params.chunk, stats)? {
                     dataset.actions.extend_from_slice(&a);
@@ -204,8 +199,8 @@ mod tests {
             frames: (0..frames)
                 .map(|k| RgbImage::filled(32, 24, [k as u8, 0, 0]))
                 .collect(),
-            ee_pixels: (0..frames)
-                .map(|k| if k == 3 { None } else { Some([k as f64, 10.0]) })
+            ee_normalized: (0..frames)
+                .map(|k| (k != 3).then(|| [(k as f64 + 0.5) / 32.0, 10.5 / 24.0]))
                 .collect(),
             pseudo_actions: with_actions.then(|| {
                 (0..frames - 1)
@@ -216,7 +211,7 @@ mod tests {
     }
 
     #[test]
-    fn samples_skip_unknown_waypoints_and_normalize_coordinates() {
+    fn samples_skip_unknown_waypoints_and_hold_the_normalized_path() {
         let params = SynDatasetParams {
             image_width: 8,
             image_height: 6,
@@ -231,6 +226,7 @@ mod tests {
         // Sample at frame 4: waypoints are frames 5 and 6 → ((5.5)/32, 10.5/24), ((6.5)/32, …).
         let w = d.sample_waypoints(1);
         assert_eq!(w, &[5.5 / 32.0, 10.5 / 24.0, 6.5 / 32.0, 10.5 / 24.0]);
+        assert_eq!(&d.ee_normalized[2..4], &[4.5 / 32.0, 10.5 / 24.0]);
         assert_eq!(d.frame(1)[0], 4);
         // The last frame repeats past the end.
         assert_eq!(&d.sample_waypoints(6)[..2], &d.sample_waypoints(6)[2..]);

@@ -7,7 +7,8 @@
 //! - `episode_index`, `step_index`, `instruction_id`: u32, N each;
 //! - `actions`: f32, N × L × 7, normalized action chunks (empty when the dataset has none);
 //! - `waypoints`: f32, N × K × 2, future EE positions in normalized image coordinates [0, 1];
-//! - `ee_pixel`: f32, N × 2, the current EE position in pixels of the source camera;
+//! - `ee_normalized`: f32, N × 2, the current EE position in normalized image coordinates
+//!   (the convention of `camera::projection`, as the waypoints);
 //! - `proprio`: f32, N × `proprio_dim`, the robot state the policy reads at the sample's step
 //!   (see [`super::proprio`]; empty, `proprio_dim` 0, for generated frames, which have none).
 //!
@@ -22,7 +23,7 @@ use std::path::Path;
 
 /// File magic and version.
 pub const DATASET_MAGIC: [u8; 8] = *b"GRADSET\0";
-pub const DATASET_VERSION: u32 = 2;
+pub const DATASET_VERSION: u32 = 3;
 const HEADER_BYTES: usize = 64;
 const ALIGN: usize = 64;
 
@@ -47,7 +48,7 @@ pub struct DatasetInfo {
     pub chunk_length: usize,
     /// K.
     pub horizon: usize,
-    /// Source camera resolution (the unit of `ee_pixel`).
+    /// Source camera resolution (pixel errors of EE positions are reported in its pixels).
     pub camera_width: u32,
     pub camera_height: u32,
     /// Values per row of the `proprio` column: [`super::proprio::PROPRIO_DIM`], or 0 when the
@@ -132,7 +133,7 @@ struct OtherColumns {
     instruction_id: Vec<u32>,
     actions: Vec<f32>,
     waypoints: Vec<f32>,
-    ee_pixel: Vec<f32>,
+    ee_normalized: Vec<f32>,
     proprio: Vec<f32>,
 }
 
@@ -146,7 +147,7 @@ pub struct TrainingDataset {
     pub instruction_id: Vec<u32>,
     pub actions: Vec<f32>,
     pub waypoints: Vec<f32>,
-    pub ee_pixel: Vec<f32>,
+    pub ee_normalized: Vec<f32>,
     /// N × `info.proprio_dim` robot states.
     pub proprio: Vec<f32>,
 }
@@ -165,7 +166,7 @@ impl TrainingDataset {
             instruction_id: Vec::new(),
             actions: Vec::new(),
             waypoints: Vec::new(),
-            ee_pixel: Vec::new(),
+            ee_normalized: Vec::new(),
             proprio: Vec::new(),
         }
     }
@@ -220,8 +221,8 @@ impl TrainingDataset {
                 .extend_from_slice(&self.actions[i * a..(i + 1) * a]);
             out.waypoints
                 .extend_from_slice(&self.waypoints[i * w..(i + 1) * w]);
-            out.ee_pixel
-                .extend_from_slice(&self.ee_pixel[i * 2..(i + 1) * 2]);
+            out.ee_normalized
+                .extend_from_slice(&self.ee_normalized[i * 2..(i + 1) * 2]);
             out.proprio.extend_from_slice(self.sample_proprio(i));
         }
         out
@@ -280,7 +281,7 @@ impl TrainingDataset {
         );
         self.actions.extend_from_slice(&other.actions);
         self.waypoints.extend_from_slice(&other.waypoints);
-        self.ee_pixel.extend_from_slice(&other.ee_pixel);
+        self.ee_normalized.extend_from_slice(&other.ee_normalized);
         self.proprio.extend_from_slice(&other.proprio);
         Ok(())
     }
@@ -298,7 +299,7 @@ impl TrainingDataset {
                 n * self.info.chunk_length * 7,
             ),
             ("waypoints", self.waypoints.len(), n * self.info.horizon * 2),
-            ("ee_pixel", self.ee_pixel.len(), n * 2),
+            ("ee_normalized", self.ee_normalized.len(), n * 2),
             ("proprio", self.proprio.len(), n * self.info.proprio_dim),
         ];
         for (name, got, want) in checks {
@@ -352,7 +353,7 @@ impl TrainingDataset {
         for column in [
             &self.actions,
             &self.waypoints,
-            &self.ee_pixel,
+            &self.ee_normalized,
             &self.proprio,
         ] {
             pad(&mut out);
@@ -397,7 +398,7 @@ impl TrainingDataset {
             instruction_id: c.instruction_id,
             actions: c.actions,
             waypoints: c.waypoints,
-            ee_pixel: c.ee_pixel,
+            ee_normalized: c.ee_normalized,
             proprio: c.proprio,
         };
         dataset.validate().map_err(|d| bad_dataset(file, d))?;
@@ -483,7 +484,7 @@ fn parse_columns(
         instruction_id: u32s(take(count(4, "instruction_id")?, "instruction_id")?),
         actions: f32s(take(count(info.chunk_length * 28, "actions")?, "actions")?),
         waypoints: f32s(take(count(info.horizon * 8, "waypoints")?, "waypoints")?),
-        ee_pixel: f32s(take(count(8, "ee_pixel")?, "ee_pixel")?),
+        ee_normalized: f32s(take(count(8, "ee_normalized")?, "ee_normalized")?),
         proprio: f32s(take(count(info.proprio_dim * 4, "proprio")?, "proprio")?),
     };
     if at != rest.len() {
@@ -557,7 +558,7 @@ pub(crate) mod tests {
             d.instruction_id.push((i % 2) as u32);
             d.actions.extend((0..14).map(|a| (i * 14 + a) as f32 * 0.5));
             d.waypoints.extend((0..4).map(|w| w as f32 * 0.25));
-            d.ee_pixel.extend([i as f32, -(i as f32)]);
+            d.ee_normalized.extend([i as f32, -(i as f32)]);
             d.proprio.extend([0.1 * i as f32, 1.0]);
         }
         d

@@ -1,17 +1,19 @@
 //! The geometric path Φ for one hand track (paper §3.2): retarget the hand (camera frame) →
 //! base frame through the camera's base_T_camera → warm-started IK on the twin → replay at the
-//! frame clock with limits and collisions → FK → projection into future-waypoint targets y^s.
+//! frame clock with limits and collisions → FK → projection of the EE path into the image
+//! (normalized image coordinates), from which `waypoints::waypoints_from_normalized` builds
+//! the targets y^s for any horizon K.
 //!
 //! Frames where no hand survives gap filling hold the previous target (the first usable one
 //! for leading frames) and are listed in the report. The frame clock is the track's (dt =
 //! 1/fps): one replayed pose, and one waypoint target, per video frame. The per-episode report
 //! lists every frame where IK did not converge (with residuals), where limits clamped, where a
-//! collision blocked the step (and by what), and where waypoints fell behind the camera.
+//! collision blocked the step (and by what), and where the EE fell behind the camera.
 
 use super::actions::{DeltaAction, delta_actions};
 use super::error::GeometryError;
 use super::replay::{BlockedFrame, ReplayParams, Twin};
-use super::waypoints::{DEFAULT_HORIZON, Waypoints, waypoints_from_poses};
+use super::waypoints::{ImagePath, project_path};
 use crate::camera::Camera;
 use crate::hand::{GripperTarget, HandTrack, RetargetParams, retarget_track, to_base};
 use crate::robot::{IkParams, IkSolver, Robot};
@@ -20,28 +22,14 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Settings of `derive_waypoints` (the `geometry.derive_waypoints` node's parameters).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DeriveParams {
-    /// Waypoint horizon K. Default 8.
-    pub horizon: usize,
     /// End-effector link; `None` = the robot's default tip (a `*tcp` link).
     pub tip_link: Option<String>,
     pub retarget: RetargetParams,
     pub ik: IkParams,
     pub replay: ReplayParams,
-}
-
-impl Default for DeriveParams {
-    fn default() -> Self {
-        DeriveParams {
-            horizon: DEFAULT_HORIZON,
-            tip_link: None,
-            retarget: RetargetParams::default(),
-            ik: IkParams::default(),
-            replay: ReplayParams::default(),
-        }
-    }
 }
 
 /// A frame where IK returned its best non-converged posture.
@@ -62,15 +50,16 @@ pub struct DeriveReport {
     pub position_clamped: Vec<usize>,
     pub velocity_clamped: Vec<usize>,
     pub blocked: Vec<BlockedFrame>,
-    /// Frames whose waypoint target is invalid (a future point at or behind the camera).
+    /// Frames whose replayed EE lies at or behind the camera (no image position).
     pub behind_camera: Vec<usize>,
 }
 
 /// The derived episode.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DerivedEpisode {
-    /// y^s, one target per frame.
-    pub waypoints: Waypoints,
+    /// The replayed EE path in normalized image coordinates, one point per frame (`None` at or
+    /// behind the camera): y^s is `waypoints_from_normalized(&ee_normalized, K)`.
+    pub ee_normalized: ImagePath,
     /// Replayed end-effector poses (base frame), one per frame.
     pub ee_poses: Vec<Isometry3<f64>>,
     /// Replayed gripper opening per frame, metres.
@@ -109,12 +98,6 @@ impl<'a> WaypointDeriver<'a> {
         camera: &Camera,
         params: DeriveParams,
     ) -> Result<WaypointDeriver<'a>, GeometryError> {
-        if params.horizon == 0 {
-            return Err(GeometryError::InvalidParameter {
-                name: "horizon".into(),
-                detail: "must be at least 1".into(),
-            });
-        }
         let tip = params
             .tip_link
             .clone()
@@ -162,9 +145,12 @@ impl<'a> WaypointDeriver<'a> {
         let replay = self
             .twin
             .replay(&commanded, &widths, 1.0 / track.fps, &self.params.replay)?;
-        let waypoints = waypoints_from_poses(&replay.ee_poses, &self.camera, self.params.horizon)?;
-        let behind_camera = (0..waypoints.valid.len())
-            .filter(|&t| !waypoints.valid[t])
+        let positions: Vec<_> = (replay.ee_poses.iter())
+            .map(|pose| pose.translation.vector.into())
+            .collect();
+        let ee_normalized = project_path(&positions, &self.camera);
+        let behind_camera = (0..ee_normalized.len())
+            .filter(|&t| ee_normalized[t].is_none())
             .collect();
         Ok(DerivedEpisode {
             report: DeriveReport {
@@ -176,7 +162,7 @@ impl<'a> WaypointDeriver<'a> {
                 blocked: replay.blocked,
                 behind_camera,
             },
-            waypoints,
+            ee_normalized,
             ee_poses: replay.ee_poses,
             gripper_widths_m: replay.gripper_widths_m,
             joints: replay.arm_joints,
@@ -223,6 +209,7 @@ pub(crate) fn hold_missing(
 pub(crate) mod tests {
     use super::*;
     use crate::camera::D435_THIRD_PERSON_TOML;
+    use crate::geometry::waypoints::waypoints_from_normalized;
     use crate::hand::retarget::synthetic_hand_keypoints;
     use crate::hand::{HandFrame, Handedness};
     use crate::robot::{FR3_TCP_LINK, FR3_URDF, FRANKA_READY_POSE};
@@ -316,7 +303,8 @@ pub(crate) mod tests {
                     .unwrap()
             })
             .collect();
-        for (got, want) in derived.waypoints.targets[0].iter().zip(&expected) {
+        let waypoints = waypoints_from_normalized(&derived.ee_normalized, 8).unwrap();
+        for (got, want) in waypoints.targets[0].iter().zip(&expected) {
             assert!((got - want).abs() < 1e-5 / 0.6, "{got} vs {want}");
         }
         assert!(
@@ -332,7 +320,9 @@ pub(crate) mod tests {
         assert_eq!(serde_json::from_str::<DeriveParams>(&json).unwrap(), params);
         let defaults: DeriveParams = serde_json::from_str("{}").unwrap();
         assert_eq!(defaults, DeriveParams::default());
-        assert!(serde_json::from_str::<DeriveParams>(r#"{"horizon": 8, "horizn": 4}"#).is_err());
+        assert!(
+            serde_json::from_str::<DeriveParams>(r#"{"tip_link": null, "horizon": 8}"#).is_err()
+        );
         let typo = serde_json::from_str::<DeriveParams>(r#"{"ik": {"restart": 3}}"#).unwrap_err();
         assert!(typo.to_string().contains("restart"), "{typo}");
         let schema = serde_json::to_string(&schemars::schema_for!(DeriveParams)).unwrap();

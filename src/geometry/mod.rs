@@ -17,4 +17,7 @@ pub use derive::{
 pub use error::GeometryError;
 pub use replay::{BlockedFrame, Replay, ReplayParams, Twin};
 pub use retarget_actions::retarget_actions;
-pub use waypoints::{DEFAULT_HORIZON, Waypoints, waypoints_from_poses, waypoints_from_positions};
+pub use waypoints::{
+    DEFAULT_HORIZON, ImagePath, Waypoints, project_path, waypoints_from_normalized,
+    waypoints_from_poses, waypoints_from_positions,
+};

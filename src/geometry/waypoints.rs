@@ -1,20 +1,28 @@
 //! Future end-effector waypoints in normalized image coordinates (the paper's y_t, §3.2):
-//! y_t = (p_{t+1}, …, p_{t+K}), p = π_cam(EE position) / (width, height), K = `horizon`.
+//! y_t = (p_{t+1}, …, p_{t+K}), p = the EE position projected by `Camera::project_normalized`
+//! (normalized image coordinates as `crate::camera::projection` defines them), K = `horizon`.
+//! This is the one place y_t is assembled: the real dataset (y^r, from recorded EE poses) and
+//! the synthetic dataset (y^s, from the EE path that `geometry.derive_waypoints` replays) both
+//! call [`waypoints_from_normalized`] on their per-frame projected path.
 //!
 //! End-of-episode rule: a future index past the last frame repeats the last frame's position,
 //! p_{t+k} := p_{T−1} for t + k > T − 1 (the robot holds its final pose), so every frame,
 //! including the last, has a full-length target. A frame whose K future points include one at
-//! or behind the camera gets `valid = false` and zeros in `targets` (mask it out of the loss).
-//! Layout: `targets[t]` = [u_{t+1}, v_{t+1}, …, u_{t+K}, v_{t+K}], 2K numbers in [0, 1] when
-//! on screen (they may fall outside when the EE leaves the image).
+//! or behind the camera (or unknown) gets `valid = false` and zeros in `targets` (such a frame
+//! is not a sample). Layout: `targets[t]` = [u_{t+1}, v_{t+1}, …, u_{t+K}, v_{t+K}], 2K numbers
+//! in [0, 1] when on screen (they may fall outside when the EE leaves the image).
 
 use super::error::GeometryError;
 use crate::camera::Camera;
 use nalgebra::{Isometry3, Point3};
 use serde::Serialize;
 
-/// Default horizon K (the paper's h_2D predicts 8 future positions).
+/// Default horizon K of the datasets' waypoints (the paper's h_2D predicts 8 future positions).
 pub const DEFAULT_HORIZON: usize = 8;
+
+/// An EE path in normalized image coordinates, one point per frame (`None` where the point is
+/// at or behind the camera, or unknown).
+pub type ImagePath = Vec<Option<[f64; 2]>>;
 
 /// Waypoint targets of one episode.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -22,14 +30,14 @@ pub struct Waypoints {
     pub horizon: usize,
     /// One entry per frame, 2·horizon numbers each (layout in the module doc).
     pub targets: Vec<Vec<f64>>,
-    /// Whether each frame's target is usable (all K points in front of the camera).
+    /// Whether each frame's target is usable (all K points known and in front of the camera).
     pub valid: Vec<bool>,
 }
 
-/// Waypoints from end-effector positions in the base frame.
-pub fn waypoints_from_positions(
-    positions_base: &[Point3<f64>],
-    camera: &Camera,
+/// y_t for every frame of a projected EE path (normalized image coordinates per frame, `None`
+/// where the point is behind the camera or unknown).
+pub fn waypoints_from_normalized(
+    path: &[Option<[f64; 2]>],
     horizon: usize,
 ) -> Result<Waypoints, GeometryError> {
     if horizon == 0 {
@@ -38,36 +46,42 @@ pub fn waypoints_from_positions(
             detail: "must be at least 1".into(),
         });
     }
-    let projected: Vec<Option<[f64; 2]>> = positions_base
-        .iter()
-        .map(|p| camera.project_normalized(p).coordinates())
-        .collect();
-    let last = positions_base.len().saturating_sub(1);
-    let mut targets = Vec::with_capacity(positions_base.len());
-    let mut valid = Vec::with_capacity(positions_base.len());
-    for t in 0..positions_base.len() {
-        let mut target = Vec::with_capacity(2 * horizon);
-        let mut ok = true;
-        for k in 1..=horizon {
-            match projected[(t + k).min(last)] {
-                Some([u, v]) => target.extend([u, v]),
-                None => {
-                    ok = false;
-                    target.extend([0.0, 0.0]);
-                }
-            }
-        }
-        if !ok {
-            target.iter_mut().for_each(|value| *value = 0.0);
-        }
-        targets.push(target);
-        valid.push(ok);
+    let last = path.len().saturating_sub(1);
+    let mut targets = Vec::with_capacity(path.len());
+    let mut valid = Vec::with_capacity(path.len());
+    for t in 0..path.len() {
+        let future: Option<Vec<f64>> = (1..=horizon).map(|k| path[(t + k).min(last)]).try_fold(
+            Vec::with_capacity(2 * horizon),
+            |mut target, point| {
+                target.extend(point?);
+                Some(target)
+            },
+        );
+        valid.push(future.is_some());
+        targets.push(future.unwrap_or_else(|| vec![0.0; 2 * horizon]));
     }
     Ok(Waypoints {
         horizon,
         targets,
         valid,
     })
+}
+
+/// The EE path of base-frame positions through `camera`, in normalized image coordinates.
+pub fn project_path(positions_base: &[Point3<f64>], camera: &Camera) -> ImagePath {
+    positions_base
+        .iter()
+        .map(|p| camera.project_normalized(p).coordinates())
+        .collect()
+}
+
+/// Waypoints from end-effector positions in the base frame.
+pub fn waypoints_from_positions(
+    positions_base: &[Point3<f64>],
+    camera: &Camera,
+    horizon: usize,
+) -> Result<Waypoints, GeometryError> {
+    waypoints_from_normalized(&project_path(positions_base, camera), horizon)
 }
 
 /// y^r: waypoints from recorded end-effector poses (base frame), through the same camera.
@@ -97,7 +111,7 @@ mod tests {
         let waypoints = waypoints_from_positions(&positions, &camera, 3).unwrap();
         assert_eq!(waypoints.targets.len(), 5);
         let uv = |i: usize| match camera.project_pixel(&positions[i]) {
-            Projection::InFront([u, v]) => [u / 640.0, v / 480.0],
+            Projection::InFront([u, v]) => [(u + 0.5) / 640.0, (v + 0.5) / 480.0],
             Projection::Behind => unreachable!(),
         };
         assert_eq!(waypoints.targets[0], [uv(1), uv(2), uv(3)].concat());

@@ -36,7 +36,6 @@ pub fn registry() -> Registry {
         Typed::<exec::Exec>::boxed(),
         Typed::<geometry::calibrate::Calibrate>::boxed(),
         Typed::<geometry::derive_waypoints::DeriveWaypoints>::boxed(),
-        Typed::<geometry::project_proprio::ProjectProprio>::boxed(),
         Typed::<geometry::retarget_actions::RetargetActions>::boxed(),
         Typed::<reduce_success::ReduceSuccess>::boxed(),
         Typed::<report_preservation_figure::PreservationFigure>::boxed(),

@@ -4,10 +4,9 @@
 //! and re-normalization of action chunks from one set of statistics to another.
 //!
 //! Units: dataset frames are RGB8 at the dataset's resolution and are area-resized to the
-//! model's when the two differ; waypoints stay in normalized image coordinates; `ee_pixel` is
-//! turned from source-camera pixels into normalized coordinates ((u + 0.5)/W, (v + 0.5)/H, the
-//! convention of the dataset's waypoints); actions stay normalized with the dataset's
-//! statistics (bounds_q99). No state, no I/O.
+//! model's when the two differ; waypoints and the current EE position stay in normalized image
+//! coordinates; actions stay normalized with the dataset's statistics (bounds_q99). No state,
+//! no I/O.
 
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -70,15 +69,11 @@ pub fn row_image(dataset: &TrainingDataset, i: usize, width: u32, height: u32) -
     }
 }
 
-/// The current EE pixel of row `i` in normalized image coordinates.
-pub fn row_ee_pixel(dataset: &TrainingDataset, i: usize) -> [f32; 2] {
-    let (w, h) = (
-        dataset.info.camera_width.max(1) as f32,
-        dataset.info.camera_height.max(1) as f32,
-    );
+/// The current EE position of row `i` in normalized image coordinates.
+pub fn row_ee_normalized(dataset: &TrainingDataset, i: usize) -> [f32; 2] {
     [
-        (dataset.ee_pixel[2 * i] + 0.5) / w,
-        (dataset.ee_pixel[2 * i + 1] + 0.5) / h,
+        dataset.ee_normalized[2 * i],
+        dataset.ee_normalized[2 * i + 1],
     ]
 }
 
@@ -127,7 +122,7 @@ pub fn policy_dataset(
             instruction,
             action_chunk: options.actions.then(|| dataset.action_chunk(i).to_vec()),
             aux_target,
-            ee_pixel: Some(row_ee_pixel(dataset, i)),
+            ee_normalized: Some(row_ee_normalized(dataset, i)),
             proprio: (info.proprio_dim > 0).then(|| dataset.sample_proprio(i).to_vec()),
         });
     }
@@ -335,7 +330,7 @@ mod tests {
                     .extend_from_slice(&[r as f32 + 0.01 * l as f32, 0., 0., 0., 0., 0., 1.]);
             }
             d.waypoints.extend_from_slice(&[0.25, 0.5]);
-            d.ee_pixel.extend_from_slice(&[49.5, 24.5]);
+            d.ee_normalized.extend_from_slice(&[0.5, 0.5]);
         }
         d.pixels = pixels.into();
         d
@@ -360,8 +355,7 @@ mod tests {
         // K = 1 step of 7 values, the first action of the chunk.
         assert_eq!(s.aux_target.as_ref().unwrap()[0], 4.0);
         assert_eq!(s.aux_target.as_ref().unwrap().len(), 7);
-        // (49.5 + 0.5) / 100, (24.5 + 0.5) / 50.
-        assert_eq!(s.ee_pixel, Some([0.5, 0.5]));
+        assert_eq!(s.ee_normalized, Some([0.5, 0.5]));
         let options = SampleOptions {
             aux_target: Some(AuxTarget::Waypoints),
             actions: false,

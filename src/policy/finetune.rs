@@ -1,9 +1,10 @@
 //! The fine-tuning procedures of the paper's protocol, each a plain function returning the
 //! trained copy of its input model and the loss history:
-//! - [`stage1`]: GRA Stage 1, LoRA on φ_v + the full h_2D, L_syn = ‖h_2D(φ_v(I^s)) − y^s‖² on
-//!   synthetic frames;
-//! - [`stage2`]: GRA Stage 2, φ_a added, L = L_act + λ·L_real on real frames, LoRA on φ_v and the
-//!   LM, h_2D continuing from its input model (Stage 1's);
+//! - [`stage1`]: GRA Stage 1, LoRA on φ_v + the full h_2D, L_2D^s = ‖h_2D(φ_v(I^s)) − y^s‖² on
+//!   synthetic frames (loss term `aux_l2`);
+//! - [`stage2`]: GRA Stage 2, φ_a added, L = L_act + λ·L_2D^r on real frames, LoRA on φ_v and the
+//!   LM, h_2D continuing from its input model (Stage 1's). L_2D^r is the paper's spatial
+//!   representation anchor: `anchor_weight` is λ, the loss term `anchor_l2`;
 //! - [`bc`]: behaviour cloning (L_act only) on real samples, or cotraining with pseudo-labelled
 //!   synthetic samples mixed into every batch at a given fraction.
 //!
@@ -27,24 +28,31 @@ use super::model::{PolicyModel, groups};
 use super::sample::{BatchSampler, PolicyDataset, TargetKind, TrainingSample};
 use super::train_loop::{Progress, TrainConfig, TrainReport, run};
 
-/// Stage 2 parameters.
+/// Stage 2 parameters. λ has no default here: `train.stage2` requires it, and the paper's 0.5
+/// is `recipes/paper.toml`'s.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(deny_unknown_fields, default)]
+#[serde(deny_unknown_fields)]
 pub struct Stage2Config {
     pub train: TrainConfig,
-    /// λ, the weight of the waypoint anchor L_real. Default 0.5 (paper); 0 is the no-anchor
-    /// ablation.
+    /// λ, the weight of the anchor L_2D^r; 0 is the no-anchor ablation.
     pub anchor_weight: f64,
 }
 
-impl Default for Stage2Config {
-    fn default() -> Self {
-        Self {
-            train: TrainConfig::default(),
-            anchor_weight: 0.5,
+impl Stage2Config {
+    /// Checks λ and the schedule; an error names the field.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.anchor_weight.is_finite() && self.anchor_weight >= 0.0) {
+            return Err(PolicyError::InvalidConfig {
+                field: "anchor_weight",
+                message: format!("{} must be a non-negative number", self.anchor_weight),
+            });
         }
+        self.train.validate()
     }
 }
+
+/// The default share of synthetic samples in a cotraining batch.
+pub const DEFAULT_SYNTHETIC_FRACTION: f64 = 0.5;
 
 /// Behaviour-cloning parameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -52,7 +60,7 @@ impl Default for Stage2Config {
 pub struct BcConfig {
     pub train: TrainConfig,
     /// Fraction of each batch drawn from the synthetic (pseudo-labelled) dataset when one is
-    /// given, rounded to whole samples. Default 0.5.
+    /// given, rounded to whole samples. Default [`DEFAULT_SYNTHETIC_FRACTION`].
     pub synthetic_fraction: f64,
 }
 
@@ -60,8 +68,21 @@ impl Default for BcConfig {
     fn default() -> Self {
         Self {
             train: TrainConfig::default(),
-            synthetic_fraction: 0.5,
+            synthetic_fraction: DEFAULT_SYNTHETIC_FRACTION,
         }
+    }
+}
+
+impl BcConfig {
+    /// Checks the synthetic fraction and the schedule; an error names the field.
+    pub fn validate(&self) -> Result<()> {
+        if !(0.0..=1.0).contains(&self.synthetic_fraction) {
+            return Err(PolicyError::InvalidConfig {
+                field: "synthetic_fraction",
+                message: format!("{} is not in [0, 1]", self.synthetic_fraction),
+            });
+        }
+        self.train.validate()
     }
 }
 
@@ -88,7 +109,7 @@ pub fn stage1(
                 .map(|i| &synthetic.samples[i])
                 .collect();
             let loss = waypoint_loss(&model, &batch, config, rng)?;
-            Ok((loss.clone(), vec![("waypoint_l2", loss)]))
+            Ok((loss.clone(), vec![("aux_l2", loss)]))
         },
         progress,
     )?;
@@ -96,7 +117,7 @@ pub fn stage1(
     Ok((model, report))
 }
 
-/// Stage 2 (and its ablations): L_act + λ·L_real on `real` (action chunks, and aux targets
+/// Stage 2 (and its ablations): L_act + λ·L_2D^r on `real` (action chunks, and aux targets
 /// when λ > 0).
 pub fn stage2(
     init: &PolicyModel,
@@ -104,12 +125,7 @@ pub fn stage2(
     config: &Stage2Config,
     progress: &mut dyn FnMut(&Progress<'_>),
 ) -> Result<(PolicyModel, TrainReport)> {
-    if !(config.anchor_weight.is_finite() && config.anchor_weight >= 0.0) {
-        return Err(PolicyError::InvalidConfig {
-            field: "anchor_weight",
-            message: format!("{} must be a non-negative number", config.anchor_weight),
-        });
-    }
+    config.validate()?;
     action_training(
         init,
         real,
@@ -129,14 +145,8 @@ pub fn bc(
     config: &BcConfig,
     progress: &mut dyn FnMut(&Progress<'_>),
 ) -> Result<(PolicyModel, TrainReport)> {
-    let fraction = config.synthetic_fraction;
-    if !(0.0..=1.0).contains(&fraction) {
-        return Err(PolicyError::InvalidConfig {
-            field: "synthetic_fraction",
-            message: format!("{fraction} is not in [0, 1]"),
-        });
-    }
-    let mixed = synthetic.map(|s| (s, fraction));
+    config.validate()?;
+    let mixed = synthetic.map(|s| (s, config.synthetic_fraction));
     action_training(init, real, mixed, 0.0, &config.train, progress)
 }
 
@@ -211,7 +221,7 @@ fn action_training(
     Ok((model, report))
 }
 
-/// L_2D of a batch, with augmentation and dropout drawn from `rng`.
+/// L_2D^s (h_2D's loss) of a batch, with augmentation and dropout drawn from `rng`.
 fn waypoint_loss(
     model: &PolicyModel,
     batch: &[&TrainingSample],
@@ -227,7 +237,7 @@ fn waypoint_loss(
     squared_l2(&prediction, &target)
 }
 
-/// L_act (+ λ L_2D) of a batch.
+/// L_act (+ λ·L_2D^r) of a batch.
 pub(crate) fn action_loss(
     model: &PolicyModel,
     batch: &[&TrainingSample],
@@ -256,7 +266,7 @@ pub(crate) fn action_loss(
         let prediction = model.aux_head(&projected, &mut Mode::Train(rng))?;
         let anchor = squared_l2(&prediction, &aux_targets(model, batch)?)?;
         let total = (&action + (&anchor * anchor_weight)?)?;
-        Ok((total, vec![("action_l1", action), ("waypoint_l2", anchor)]))
+        Ok((total, vec![("action_l1", action), ("anchor_l2", anchor)]))
     } else {
         Ok((action.clone(), vec![("action_l1", action)]))
     }

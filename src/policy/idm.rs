@@ -69,6 +69,37 @@ impl Default for IdmConfig {
     }
 }
 
+impl IdmConfig {
+    /// Checks the sizes, the split and the optimiser; an error names the field.
+    pub fn validate(&self) -> Result<()> {
+        let at_least_one = [
+            ("hidden", self.hidden),
+            ("epochs", self.epochs),
+            ("batch_size", self.batch_size),
+        ];
+        for (field, value) in at_least_one {
+            if value == 0 {
+                return Err(PolicyError::InvalidConfig {
+                    field,
+                    message: "must be at least 1".into(),
+                });
+            }
+        }
+        if !(self.validation_fraction > 0.0 && self.validation_fraction < 1.0) {
+            return Err(PolicyError::InvalidConfig {
+                field: "validation_fraction",
+                message: format!("{} is not in (0, 1)", self.validation_fraction),
+            });
+        }
+        self.optimizer
+            .validate()
+            .map_err(|e| PolicyError::InvalidConfig {
+                field: "optimizer",
+                message: e.to_string(),
+            })
+    }
+}
+
 /// A trained IDM.
 #[derive(Clone, Debug)]
 pub struct IdmModel {
@@ -119,6 +150,7 @@ pub fn train_idm(
     config: &IdmConfig,
     progress: &mut dyn FnMut(&Progress<'_>),
 ) -> Result<(IdmModel, IdmReport)> {
+    config.validate()?;
     for (i, episode) in episodes.iter().enumerate() {
         if episode.frames.len() < 2 || episode.actions.len() + 1 != episode.frames.len() {
             return Err(PolicyError::Target {

@@ -48,15 +48,15 @@ pub use checkpoint::{FORMAT as CHECKPOINT_FORMAT, METADATA_KEY as CHECKPOINT_MET
 pub use config::{ModelConfig, ProprioBounds};
 pub use dataset_adapter::{
     AuxTarget, SampleOptions, consecutive_runs, idm_episodes, policy_dataset, pseudo_label,
-    renormalize_actions, row_ee_pixel, row_image,
+    renormalize_actions, row_ee_normalized, row_image,
 };
 pub use error::{PolicyError, Result};
-pub use finetune::{BcConfig, Stage2Config, bc, stage1, stage2};
+pub use finetune::{BcConfig, DEFAULT_SYNTHETIC_FRACTION, Stage2Config, bc, stage1, stage2};
 pub use idm::{IdmConfig, IdmEpisode, IdmModel, IdmReport, train_idm};
 pub use model::{FeatureSource, InputBatch, PolicyModel};
 pub use optimizer::OptimizerConfig;
 pub use params::ParamStore;
-pub use pretrain::{PretrainConfig, pretrain};
+pub use pretrain::{DEFAULT_MASK_RATIO, PretrainConfig, pretrain};
 pub use probe::{ProbeConfig, ProbeResult, fraction_within_px, train_probe};
 pub use sample::{BatchSampler, PolicyDataset, TargetKind, TrainingSample};
 pub use tokenizer::Tokenizer;

@@ -25,7 +25,7 @@ use crate::image::RgbImage;
 #[serde(deny_unknown_fields, default)]
 pub struct PretrainConfig {
     pub train: TrainConfig,
-    /// Fraction of patches masked per image. Default 0.5.
+    /// Fraction of patches masked per image. Default [`DEFAULT_MASK_RATIO`].
     pub mask_ratio: f64,
     /// Seed of the model's initial weights (every part, not only φ_v). Default 0.
     pub init_seed: u64,
@@ -35,9 +35,32 @@ impl Default for PretrainConfig {
     fn default() -> Self {
         Self {
             train: TrainConfig::default(),
-            mask_ratio: 0.5,
+            mask_ratio: DEFAULT_MASK_RATIO,
             init_seed: 0,
         }
+    }
+}
+
+/// The default fraction of patches masked per image.
+pub const DEFAULT_MASK_RATIO: f64 = 0.5;
+
+impl PretrainConfig {
+    /// Patches masked per image for a model of `model_config`, or an error naming `mask_ratio`
+    /// when that masks none or all of them; then the schedule's checks.
+    pub fn validate(&self, model_config: &ModelConfig) -> Result<usize> {
+        let n = model_config.num_patches();
+        let masked = (self.mask_ratio * n as f64).round() as usize;
+        if !self.mask_ratio.is_finite() || masked == 0 || masked >= n {
+            return Err(PolicyError::InvalidConfig {
+                field: "mask_ratio",
+                message: format!(
+                    "{} masks {masked} of {n} patches; choose a ratio that masks some but not all",
+                    self.mask_ratio
+                ),
+            });
+        }
+        self.train.validate()?;
+        Ok(masked)
     }
 }
 
@@ -59,16 +82,7 @@ pub fn pretrain(
         check_image(i, image, &model_config)?;
     }
     let n = model_config.num_patches();
-    let masked = (config.mask_ratio * n as f64).round() as usize;
-    if masked == 0 || masked >= n {
-        return Err(PolicyError::InvalidConfig {
-            field: "mask_ratio",
-            message: format!(
-                "{} masks {masked} of {n} patches; choose a ratio that masks some but not all",
-                config.mask_ratio
-            ),
-        });
-    }
+    let masked = config.validate(&model_config)?;
     let mut model = PolicyModel::new(model_config, tokenizer, config.init_seed)?;
     let (width, values) = (model.config().vision_width, model.config().patch_values());
     let decoder = Linear::register(

@@ -1,8 +1,8 @@
 //! The policy's data interface: one training sample (a frame at model resolution, its instruction
 //! and whichever targets the procedure needs), a dataset of them, and a seeded batch sampler.
 //! Units: action chunks are L×7 values normalized to [-1, 1] (row-major, step-major); waypoints
-//! are 2K values in normalized image coordinates (u / width, v / height, interleaved u0 v0 u1 …);
-//! `ee_pixel` likewise normalized. The dataset owns its samples; the sampler owns its RNG state.
+//! are 2K values in normalized image coordinates (`camera::projection`'s convention, interleaved
+//! u0 v0 u1 …); `ee_normalized` likewise. The dataset owns its samples; the sampler owns its RNG state.
 
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
@@ -25,8 +25,8 @@ pub struct TrainingSample {
     /// no-geometric-path ablation, retargeted delta actions of the width the model's
     /// `aux_output_dim` names.
     pub aux_target: Option<Vec<f32>>,
-    /// The current end-effector pixel, normalized image coordinates (for probes).
-    pub ee_pixel: Option<[f32; 2]>,
+    /// The current end-effector position, normalized image coordinates (for probes).
+    pub ee_normalized: Option<[f32; 2]>,
     /// The robot state at the frame (`crate::episode::proprio`), when recorded; generated
     /// frames have none and the policy reads its learned no-state token for them.
     pub proprio: Option<Vec<f32>>,
@@ -191,7 +191,7 @@ mod tests {
             instruction: "x".into(),
             action_chunk: None,
             aux_target: Some(vec![0.0; 3]),
-            ee_pixel: None,
+            ee_normalized: None,
             proprio: None,
         };
         let data = PolicyDataset::new(vec![sample]);

@@ -69,7 +69,7 @@ pub fn sample(rng: &mut ChaCha8Rng) -> TrainingSample {
         instruction: INSTRUCTIONS[verb].to_string(),
         action_chunk: Some(chunk),
         aux_target: Some(waypoints),
-        ee_pixel: Some(object),
+        ee_normalized: Some(object),
         // About half the samples carry a robot state (TCP over the object, gripper open), the
         // others none, like real and generated frames; independent of the instruction.
         proprio: (goal[0] > 0.5).then(|| vec![object[0], object[1], 0.3, 1.0]),

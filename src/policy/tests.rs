@@ -97,7 +97,7 @@ fn stage1_beats_the_mean_and_its_features_serve_probes_and_the_idm() {
     // and only then picks up where the object is.
     let (model, report) =
         stage1(&fresh_model(0), &train_data, &train(1000, 2), &mut |_| {}).unwrap();
-    assert_falls(&report, "waypoint_l2", 0.5);
+    assert_falls(&report, "aux_l2", 0.5);
     let images: Vec<_> = held_out.samples.iter().map(|s| &s.image).collect();
     let truth: Vec<Vec<f32>> = held_out
         .samples
@@ -133,7 +133,10 @@ fn stage1_beats_the_mean_and_its_features_serve_probes_and_the_idm() {
     let features = model
         .features(&all_images, FeatureSource::Projected)
         .unwrap();
-    let pixels: Vec<Vec<f32>> = all.iter().map(|s| s.ee_pixel.unwrap().to_vec()).collect();
+    let pixels: Vec<Vec<f32>> = all
+        .iter()
+        .map(|s| s.ee_normalized.unwrap().to_vec())
+        .collect();
     let (train_x, val_x) = features.split_at(192);
     let (train_y, val_y) = pixels.split_at(192);
     let probe_config = ProbeConfig {
@@ -199,7 +202,7 @@ fn stage2_losses_fall_and_the_policy_reads_the_instruction() {
     };
     let (model, report) = stage2(&fresh_model(1), &data, &config, &mut |_| {}).unwrap();
     assert_falls(&report, "action_l1", 0.6);
-    assert_falls(&report, "waypoint_l2", 0.6);
+    assert_falls(&report, "anchor_l2", 0.6);
     // The gripper value (last dim) follows the verb of the instruction on an unseen frame.
     let unseen = &dataset(1, 99).samples[0];
     let (frame, state) = (&unseen.image, unseen.proprio.as_deref());
@@ -233,7 +236,7 @@ fn bc_and_cotraining_losses_fall() {
     };
     let (alone, report) = bc(&fresh_model(2), &real, None, &config, &mut |_| {}).unwrap();
     assert_falls(&report, "action_l1", 0.7);
-    assert!(!report.losses.contains_key("waypoint_l2"));
+    assert!(!report.losses.contains_key("anchor_l2"));
     let (mixed, report) = bc(
         &fresh_model(2),
         &real,
@@ -251,7 +254,10 @@ fn bc_and_cotraining_losses_fall() {
     let error = stage2(
         &fresh_model(2),
         &synthetic,
-        &Stage2Config::default(),
+        &Stage2Config {
+            train: TrainConfig::default(),
+            anchor_weight: 0.5,
+        },
         &mut |_| {},
     )
     .unwrap_err()
@@ -311,7 +317,7 @@ fn no_geometric_path_ablation_trains_h2d_on_another_width() {
         anchor_weight: 0.5,
     };
     let (trained, report) = stage2(&model, &data, &config, &mut |_| {}).unwrap();
-    assert_falls(&report, "waypoint_l2", 0.85);
+    assert_falls(&report, "anchor_l2", 0.85);
     let images = vec![&data.samples[0].image];
     assert_eq!(trained.predict_aux(&images).unwrap()[0].len(), 6);
 }

@@ -19,7 +19,9 @@ use super::error::{PolicyError, Result};
 use super::optimizer::{AdamW, OptimizerConfig};
 use super::params::ParamStore;
 
-/// One training run. Defaults: 300 steps of batch 16 at the paper's optimiser settings, with
+/// One training run: the `train` table every training op takes (`train.pretrain`,
+/// `train.stage1`, `train.stage2`, `train.bc`), with its one set of defaults and its one
+/// validation. Defaults: 300 steps of batch 16 at the paper's optimiser settings, with
 /// augmentation, seed 0.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
@@ -28,7 +30,9 @@ pub struct TrainConfig {
     pub steps: usize,
     /// Samples per step. Default 16 (paper: 16).
     pub batch_size: usize,
+    /// Default: the paper's AdamW (lr 5e-4, wd 0.01), cosine with warm-up.
     pub optimizer: OptimizerConfig,
+    /// Default: ±2 px shift, colour jitter 0.1.
     pub augment: AugmentConfig,
     /// Seed of batch order, augmentation and dropout. Default 0.
     pub seed: u64,
@@ -47,14 +51,22 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// Checks the schedule; an error names the field (`optimizer` for the optimiser's).
     pub fn validate(&self) -> Result<()> {
-        if self.steps == 0 || self.batch_size == 0 {
-            return Err(PolicyError::InvalidConfig {
-                field: "steps",
-                message: "steps and batch_size must be at least 1".into(),
-            });
+        for (field, value) in [("steps", self.steps), ("batch_size", self.batch_size)] {
+            if value == 0 {
+                return Err(PolicyError::InvalidConfig {
+                    field,
+                    message: "must be at least 1".into(),
+                });
+            }
         }
-        self.optimizer.validate()
+        self.optimizer
+            .validate()
+            .map_err(|e| PolicyError::InvalidConfig {
+                field: "optimizer",
+                message: e.to_string(),
+            })
     }
 }
 

@@ -3,8 +3,8 @@
 //! episode per row and one time step per column. Frames are enlarged by a whole factor
 //! (nearest neighbour) first, so that dots on a 64-pixel frame stay visible.
 //!
-//! Waypoints are normalized image coordinates (u / width, v / height). Plain data in, pixels
-//! out; the same panels give the same bytes.
+//! Waypoints are normalized image coordinates (`camera::projection`'s convention). Plain data
+//! in, pixels out; the same panels give the same bytes.
 
 use crate::image::RgbImage;
 use crate::world::WorldError;

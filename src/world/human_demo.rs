@@ -554,7 +554,7 @@ mod tests {
     /// the estimated track and the same waypoints computed from the true pinch path.
     fn derived_waypoint_error_px(demo: &HumanDemo, robot: &crate::robot::Robot) -> f64 {
         use crate::geometry::derive::{DeriveParams, derive_waypoints};
-        use crate::geometry::waypoints::waypoints_from_poses;
+        use crate::geometry::waypoints::{waypoints_from_normalized, waypoints_from_poses};
         let params = DeriveParams {
             retarget: crate::hand::RetargetParams {
                 tcp_offset_hand_m: crate::world::human_hand::RETARGET_TCP_OFFSET_HAND_M,
@@ -571,7 +571,8 @@ mod tests {
         let (w, h) = (demo.camera.width as f64, demo.camera.height as f64);
         let mut sum = 0.0;
         let mut count = 0.0;
-        for (a, b) in derived.waypoints.targets.iter().zip(&truth.targets) {
+        let derived = waypoints_from_normalized(&derived.ee_normalized, 8).unwrap();
+        for (a, b) in derived.targets.iter().zip(&truth.targets) {
             for k in 0..8 {
                 sum += ((a[2 * k] - b[2 * k]) * w).hypot((a[2 * k + 1] - b[2 * k + 1]) * h);
                 count += 1.0;

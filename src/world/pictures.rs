@@ -11,7 +11,7 @@ use super::error::WorldError;
 use super::render::{RenderStyle, Renderer, camera_at_resolution};
 use super::scene_primitives::state_primitives;
 use super::tabletop::TabletopState;
-use crate::camera::Camera;
+use crate::camera::{Camera, normalized_to_pixel};
 use crate::episode::Episode;
 use crate::image::RgbImage;
 
@@ -144,7 +144,8 @@ fn line(image: &mut RgbImage, a: (f64, f64), b: (f64, f64), half_thickness: i64,
     }
 }
 
-/// Draws one waypoint sequence (normalised coordinates) as a polyline with a dot per point.
+/// Draws one waypoint sequence (normalized image coordinates, `camera::projection`) as a
+/// polyline with a dot per point.
 pub fn draw_waypoint_path(image: &mut RgbImage, waypoints: &[[f64; 2]], colour: [u8; 3]) {
     let size = image.width.min(image.height) as i64;
     let dot = (size / 90).max(1);
@@ -152,7 +153,10 @@ pub fn draw_waypoint_path(image: &mut RgbImage, waypoints: &[[f64; 2]], colour: 
     let pixels: Vec<(f64, f64)> = waypoints
         .iter()
         .filter(|p| p[0].is_finite() && p[1].is_finite())
-        .map(|p| (p[0] * image.width as f64, p[1] * image.height as f64))
+        .map(|&p| {
+            let [u, v] = normalized_to_pixel(p, image.width, image.height);
+            (u, v)
+        })
         .collect();
     for pair in pixels.windows(2) {
         line(image, pair[0], pair[1], thickness, colour);

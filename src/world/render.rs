@@ -7,10 +7,10 @@
 //! same primitives give the same bytes on every run. Pixel (0, 0) is the centre of the top-left
 //! pixel, as in `crate::camera`. Distortion is applied to vertices (straight edges stay straight
 //! inside a triangle), which is exact for the D435's zero distortion and a close approximation
-//! for mild lenses.
+//! for mild lenses; the distortion itself is `camera::brown_conrady` in f32.
 
 use super::shape::{Mesh, MeshKind, Shape};
-use crate::camera::Camera;
+use crate::camera::{Camera, brown_conrady};
 use crate::image::RgbImage;
 use nalgebra::{Isometry3, Vector3};
 
@@ -94,13 +94,7 @@ impl Projection {
         let mut x = p[0] * inverse_z;
         let mut y = p[1] * inverse_z;
         if self.distorted {
-            let [k1, k2, p1, p2, k3] = self.distortion;
-            let r2 = x * x + y * y;
-            let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-            let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
-            let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
-            x = xd;
-            y = yd;
+            [x, y] = brown_conrady(self.distortion, [x, y]);
         }
         [self.fx * x + self.cx, self.fy * y + self.cy, inverse_z]
     }
@@ -386,27 +380,6 @@ pub fn camera_at_resolution(camera: &Camera, width: u32, height: u32) -> Camera 
     }
 }
 
-/// Projects a base-frame point to pixels with the same model the renderer uses (f64);
-/// `None` behind the near plane.
-pub fn project_point(camera: &Camera, point_base: &Vector3<f64>) -> Option<[f64; 2]> {
-    let p = camera
-        .base_T_camera
-        .inverse_transform_point(&(*point_base).into());
-    if p.z < NEAR_M as f64 {
-        return None;
-    }
-    let mut x = p.x / p.z;
-    let mut y = p.y / p.z;
-    let [k1, k2, p1, p2, k3] = camera.distortion;
-    let r2 = x * x + y * y;
-    let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-    let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
-    let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
-    x = xd;
-    y = yd;
-    Some([camera.fx * x + camera.cx, camera.fy * y + camera.cy])
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -502,13 +475,17 @@ mod tests {
     }
 
     #[test]
-    fn resized_camera_keeps_pixel_centres_aligned() {
-        let big = camera(640, 480);
+    fn resized_camera_keeps_pixel_centres_aligned_and_normalized_coordinates_equal() {
+        let mut big = camera(640, 480);
+        big.distortion = [0.1, -0.05, 0.001, 0.002, 0.01];
         let small = camera_at_resolution(&big, 64, 48);
-        let point = Vector3::new(0.5, 0.1, -0.05);
-        let a = project_point(&big, &point).unwrap();
-        let b = project_point(&small, &point).unwrap();
+        let point = nalgebra::Point3::new(0.5, 0.1, -0.05);
+        let pixel = |c: &Camera| c.project_pixel(&point).coordinates().unwrap();
+        let (a, b) = (pixel(&big), pixel(&small));
         assert!(((a[0] + 0.5) / 10.0 - 0.5 - b[0]).abs() < 1e-9);
         assert!(((a[1] + 0.5) / 10.0 - 0.5 - b[1]).abs() < 1e-9);
+        let normalized = |c: &Camera| c.project_normalized(&point).coordinates().unwrap();
+        let (a, b) = (normalized(&big), normalized(&small));
+        assert!((a[0] - b[0]).abs() < 1e-12 && (a[1] - b[1]).abs() < 1e-12);
     }
 }

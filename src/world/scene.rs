@@ -278,8 +278,10 @@ mod tests {
         let camera = default_camera().unwrap();
         for x in [0.35, 0.7] {
             for y in [-0.25, 0.25] {
-                let p =
-                    crate::world::render::project_point(&camera, &Vector3::new(x, y, 0.0)).unwrap();
+                let p = camera
+                    .project_pixel(&nalgebra::Point3::new(x, y, 0.0))
+                    .coordinates()
+                    .unwrap();
                 assert!(
                     p[0] > 0.0 && p[0] < 639.0 && p[1] > 0.0 && p[1] < 479.0,
                     "{x} {y}: {p:?}"

@@ -71,7 +71,6 @@ impl TypedOp for SynDataset {
                     record.ee_normalized.len()
                 )));
             }
-            let (w, h) = (meta.width as f64, meta.height as f64);
             let pseudo_actions = match &mut actions {
                 Some(map) => Some(
                     map.remove(&meta.id)
@@ -83,9 +82,7 @@ impl TypedOp for SynDataset {
                 video_id: meta.id,
                 instruction: meta.instruction,
                 frames,
-                ee_pixels: (record.ee_normalized.iter())
-                    .map(|p| p.map(|[u, v]| [u * w, v * h]))
-                    .collect(),
+                ee_normalized: record.ee_normalized,
                 pseudo_actions,
             });
         }

@@ -11,7 +11,7 @@ use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signa
 use crate::engine::run_context::RunContext;
 use crate::ops::model_tree::{read_dataset, read_model};
 use crate::policy::{
-    FeatureSource, ProbeConfig, fraction_within_px, row_ee_pixel, row_image, train_probe,
+    FeatureSource, ProbeConfig, fraction_within_px, row_ee_normalized, row_image, train_probe,
 };
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -85,7 +85,7 @@ impl TypedOp for SpatialProbe {
         let images: Vec<_> = (0..data.len()).map(|i| row_image(&data, i, w, h)).collect();
         let features = model.features(&images.iter().collect::<Vec<_>>(), params.features)?;
         let targets: Vec<Vec<f32>> = (0..data.len())
-            .map(|i| row_ee_pixel(&data, i).to_vec())
+            .map(|i| row_ee_normalized(&data, i).to_vec())
             .collect();
         let (cam_w, cam_h) = (
             f64::from(data.info.camera_width),

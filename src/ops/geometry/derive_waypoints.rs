@@ -1,13 +1,13 @@
 //! `geometry.derive_waypoints`: Φ = π_cam ∘ FK ∘ IK ∘ retarget for every track of a hand-track
-//! tree (simulated demos or imported HaMeR output) → a waypoint tree of y^s with the replayed
-//! EE path (`docs/formats.md` §7) and a JSON report of IK and replay failures per episode, with
-//! a summary (§8). Demos with ground truth also get the pixel error of the replayed path
+//! tree (simulated demos or imported HaMeR output) → a waypoint tree of the replayed EE paths
+//! projected into the image, from which `data.syn_dataset` builds y^s (`docs/formats.md` §7),
+//! and a JSON report of IK and replay failures per episode, with a summary (§8). Demos with ground truth also get the pixel error of the replayed path
 //! against the true hand path.
 
 use crate::artifact_formats::hand_tree::read_hand_tree;
 use crate::artifact_formats::sources::{camera_from_bytes, robot_from_bytes};
 use crate::artifact_formats::waypoint_tree::{WaypointRecord, write_waypoint_record};
-use crate::engine::op::{OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::op::{OpError, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
 use crate::geometry::{DeriveParams, DeriveReport, WaypointDeriver};
 use crate::world::demo_record::DemoTruth;
@@ -40,9 +40,8 @@ pub struct DeriveWaypoints;
 impl TypedOp for DeriveWaypoints {
     type Params = DeriveParams;
     const NAME: &'static str = "geometry.derive_waypoints";
-    const VERSION: u32 = 1;
-    const SUMMARY: &'static str =
-        "hand tracks + robot + camera → waypoints y^s and an IK/replay report";
+    const VERSION: u32 = 2;
+    const SUMMARY: &'static str = "hand tracks + robot + camera → the replayed EE paths in the image (for y^s) and an IK/replay report";
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
@@ -50,18 +49,6 @@ impl TypedOp for DeriveWaypoints {
 
     fn signature(_params: &DeriveParams) -> Signature {
         Signature::new(&["hands", "robot", "camera"], &["waypoints", "report"])
-    }
-
-    fn check(
-        params: &DeriveParams,
-        _context: &PrepareContext,
-    ) -> Result<serde_json::Value, ParamsError> {
-        if params.horizon == 0 {
-            return Err(
-                ParamsError::at("horizon", "K must be at least 1").with_hint("the paper's is 8")
-            );
-        }
-        Ok(serde_json::Value::Null)
     }
 
     fn run(params: &DeriveParams, context: &mut RunContext<'_>) -> Result<(), OpError> {
@@ -82,10 +69,9 @@ impl TypedOp for DeriveWaypoints {
                 .map_err(|e| OpError::new(format!("hand track `{}`: {e}", entry.meta.id)))?;
             let record = WaypointRecord::new(
                 &entry.meta.id,
-                derived.waypoints,
                 &derived.ee_poses,
+                derived.ee_normalized,
                 derived.gripper_widths_m,
-                &camera,
             );
             let true_path_error_px = match entry.truth_path() {
                 Some(path) => crate::artifact_formats::read_json::<DemoTruth>(&path)

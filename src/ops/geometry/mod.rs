@@ -1,7 +1,6 @@
-//! Ops of the geometric path: waypoint derivation from hands, projection of recorded
-//! proprioception, retargeted delta actions and camera calibration.
+//! Ops of the geometric path: the EE path derived from hands (for the waypoints y^s),
+//! retargeted delta actions and camera calibration.
 
 pub mod calibrate;
 pub mod derive_waypoints;
-pub mod project_proprio;
 pub mod retarget_actions;

@@ -4,16 +4,14 @@
 //! labels), `synthetic_fraction` of every batch drawn from it. The synthetic chunks are
 //! re-expressed in the real statistics' normalized units before mixing.
 
-use super::{
-    TRAINING_DETERMINISM, check_schedule, default_batch_size, default_steps, train_config,
-};
+use super::{TRAINING_DETERMINISM, located};
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
 use crate::ops::model_tree::{
     forward_progress, loss_summary, put_model, read_dataset, read_model, stats_or,
 };
 use crate::policy::{
-    AugmentConfig, BcConfig, OptimizerConfig, SampleOptions, bc, policy_dataset,
+    BcConfig, DEFAULT_SYNTHETIC_FRACTION, SampleOptions, TrainConfig, bc, policy_dataset,
     renormalize_actions,
 };
 use schemars::JsonSchema;
@@ -22,26 +20,26 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct BcParams {
-    /// Optimisation steps. Default 300 (paper: 10 K).
-    #[serde(default = "default_steps")]
-    pub steps: usize,
-    /// Default 16 (paper: 16).
-    #[serde(default = "default_batch_size")]
-    pub batch_size: usize,
-    /// Default 0.
+    /// The schedule: `steps` (default 300; paper: 10 K), `batch_size` (16), `seed` (0),
+    /// `optimizer` (the paper's AdamW, lr 5e-4, wd 0.01, cosine with warm-up), `augment`.
     #[serde(default)]
-    pub seed: u64,
+    pub train: TrainConfig,
     /// Fraction of each batch drawn from `syn` when it is connected. Default 0.5.
     #[serde(default = "default_fraction")]
     pub synthetic_fraction: f64,
-    #[serde(default)]
-    pub optimizer: OptimizerConfig,
-    #[serde(default)]
-    pub augment: AugmentConfig,
 }
 
 fn default_fraction() -> f64 {
-    0.5
+    DEFAULT_SYNTHETIC_FRACTION
+}
+
+impl BcParams {
+    fn config(&self) -> BcConfig {
+        BcConfig {
+            train: self.train.clone(),
+            synthetic_fraction: self.synthetic_fraction,
+        }
+    }
 }
 
 pub struct Bc;
@@ -69,10 +67,7 @@ impl TypedOp for Bc {
         params: &BcParams,
         _context: &PrepareContext,
     ) -> Result<serde_json::Value, ParamsError> {
-        check_schedule(params.steps, params.batch_size, &params.optimizer)?;
-        if !(0.0..=1.0).contains(&params.synthetic_fraction) {
-            return Err(ParamsError::at("synthetic_fraction", "must be in [0, 1]"));
-        }
+        params.config().validate().map_err(located)?;
         Ok(serde_json::Value::Null)
     }
 
@@ -109,16 +104,7 @@ impl TypedOp for Bc {
             syn_samples.as_ref().map_or(0, |s| s.len()),
             params.synthetic_fraction
         ));
-        let config = BcConfig {
-            train: train_config(
-                params.steps,
-                params.batch_size,
-                params.seed,
-                &params.optimizer,
-                &params.augment,
-            ),
-            synthetic_fraction: params.synthetic_fraction,
-        };
+        let config = params.config();
         let (model, report) = {
             let mut progress = forward_progress(ctx);
             bc(

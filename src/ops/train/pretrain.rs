@@ -3,14 +3,12 @@
 //! the stand-in for the off-the-shelf SigLIP. The vocabulary covers the instructions of the
 //! world's tasks, of the datasets and of `instructions`, so later stages can read them.
 
-use super::{
-    TRAINING_DETERMINISM, check_schedule, default_batch_size, default_steps, train_config,
-};
+use super::{TRAINING_DETERMINISM, located};
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
 use crate::ops::model_tree::{forward_progress, loss_summary, put_model, read_dataset};
 use crate::policy::{
-    AugmentConfig, ModelConfig, OptimizerConfig, PretrainConfig, Tokenizer, pretrain, row_image,
+    DEFAULT_MASK_RATIO, ModelConfig, PretrainConfig, Tokenizer, TrainConfig, pretrain, row_image,
 };
 use crate::world::task::Task;
 use schemars::JsonSchema;
@@ -25,34 +23,33 @@ pub struct PretrainParams {
     /// The policy's sizes (defaults: the `mini` model, 32×32 input).
     #[serde(default)]
     pub model: ModelConfig,
-    /// Optimisation steps. Default 300.
-    #[serde(default = "default_steps")]
-    pub steps: usize,
-    /// Frames per step. Default 16.
-    #[serde(default = "default_batch_size")]
-    pub batch_size: usize,
-    /// Seed of batch order, masks and augmentation. Default 0.
+    /// The schedule: `steps` (default 300), `batch_size` (16 frames), `seed` (0: batch order,
+    /// masks and augmentation), `optimizer` (AdamW, lr 5e-4, wd 0.01, cosine), `augment`.
     #[serde(default)]
-    pub seed: u64,
+    pub train: TrainConfig,
     /// Seed of the initial weights of every part of the model. Default 0.
     #[serde(default)]
     pub init_seed: u64,
     /// Fraction of patches masked per image. Default 0.5.
     #[serde(default = "default_mask_ratio")]
     pub mask_ratio: f64,
-    /// AdamW and the cosine schedule (defaults: the paper's lr 5e-4, wd 0.01).
-    #[serde(default)]
-    pub optimizer: OptimizerConfig,
-    /// Image augmentation (default: ±2 px shift, colour jitter 0.1).
-    #[serde(default)]
-    pub augment: AugmentConfig,
     /// Instructions to add to the vocabulary beyond the tasks' and the datasets'.
     #[serde(default)]
     pub instructions: Vec<String>,
 }
 
 fn default_mask_ratio() -> f64 {
-    0.5
+    DEFAULT_MASK_RATIO
+}
+
+impl PretrainParams {
+    fn config(&self) -> PretrainConfig {
+        PretrainConfig {
+            train: self.train.clone(),
+            mask_ratio: self.mask_ratio,
+            init_seed: self.init_seed,
+        }
+    }
 }
 
 pub struct Pretrain;
@@ -84,11 +81,7 @@ impl TypedOp for Pretrain {
             .model
             .validate()
             .map_err(|e| ParamsError::at("model", e.to_string()))?;
-        check_schedule(params.steps, params.batch_size, &params.optimizer)?;
-        if !(params.mask_ratio > 0.0 && params.mask_ratio < 1.0) {
-            return Err(ParamsError::at("mask_ratio", "must be in (0, 1)")
-                .with_hint("the paper-style default is 0.5"));
-        }
+        params.config().validate(&params.model).map_err(located)?;
         Ok(serde_json::Value::Null)
     }
 
@@ -114,17 +107,7 @@ impl TypedOp for Pretrain {
             images.len(),
             tokenizer.words().len()
         ));
-        let config = PretrainConfig {
-            train: train_config(
-                params.steps,
-                params.batch_size,
-                params.seed,
-                &params.optimizer,
-                &params.augment,
-            ),
-            mask_ratio: params.mask_ratio,
-            init_seed: params.init_seed,
-        };
+        let config = params.config();
         let (model, report) = {
             let mut progress = forward_progress(ctx);
             pretrain(

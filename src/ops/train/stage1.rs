@@ -1,19 +1,16 @@
 //! `train.stage1`: GRA Stage 1: LoRA on φ_v, the projector and the full h_2D trained on the
-//! generated frames of `syn` with the L2 waypoint loss ‖h_2D(φ_v(I^s)) − y^s‖². With
+//! generated frames of `syn` with the waypoint loss L_2D^s = ‖h_2D(φ_v(I^s)) − y^s‖². With
 //! `aux_target = "retargeted_actions"` (the no-geometric-path ablation) h_2D is re-initialised
 //! at the width K × 7 and regresses the retargeted delta actions of the same frames instead.
 
-use super::{
-    TRAINING_DETERMINISM, check_schedule, default_batch_size, default_steps, train_config,
-};
+use super::{TRAINING_DETERMINISM, located};
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
 use crate::ops::model_tree::{
     forward_progress, loss_summary, put_model, read_dataset, read_model, read_stats,
 };
 use crate::policy::{
-    AugmentConfig, AuxTarget, OptimizerConfig, SampleOptions, policy_dataset, renormalize_actions,
-    stage1,
+    AuxTarget, SampleOptions, TrainConfig, policy_dataset, renormalize_actions, stage1,
 };
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -21,15 +18,10 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Stage1Params {
-    /// Optimisation steps. Default 300 (paper: 5 K).
-    #[serde(default = "default_steps")]
-    pub steps: usize,
-    /// Default 16 (paper: 16).
-    #[serde(default = "default_batch_size")]
-    pub batch_size: usize,
-    /// Seed of batch order, augmentation and dropout. Default 0.
+    /// The schedule: `steps` (default 300; paper: 5 K), `batch_size` (16), `seed` (0),
+    /// `optimizer` (the paper's AdamW, lr 5e-4, wd 0.01, cosine with warm-up), `augment`.
     #[serde(default)]
-    pub seed: u64,
+    pub train: TrainConfig,
     /// What h_2D regresses: `waypoints` (GRA, default) or `retargeted_actions` (the
     /// no-geometric-path ablation; `syn` must carry retargeted pseudo-actions).
     #[serde(default)]
@@ -37,11 +29,6 @@ pub struct Stage1Params {
     /// Seed of a re-initialised h_2D when its width must change. Default 0.
     #[serde(default)]
     pub aux_head_seed: u64,
-    /// Default: the paper's AdamW (lr 5e-4, wd 0.01), cosine with warm-up (paper: 200 steps).
-    #[serde(default)]
-    pub optimizer: OptimizerConfig,
-    #[serde(default)]
-    pub augment: AugmentConfig,
 }
 
 pub struct Stage1;
@@ -69,7 +56,7 @@ impl TypedOp for Stage1 {
         params: &Stage1Params,
         _context: &PrepareContext,
     ) -> Result<serde_json::Value, ParamsError> {
-        check_schedule(params.steps, params.batch_size, &params.optimizer)?;
+        params.train.validate().map_err(located)?;
         Ok(serde_json::Value::Null)
     }
 
@@ -98,16 +85,9 @@ impl TypedOp for Stage1 {
         };
         let samples = policy_dataset(&syn, "syn", &options)?;
         ctx.log(format!("{} synthetic frames", samples.len()));
-        let config = train_config(
-            params.steps,
-            params.batch_size,
-            params.seed,
-            &params.optimizer,
-            &params.augment,
-        );
         let (model, report) = {
             let mut progress = forward_progress(ctx);
-            stage1(&init, &samples, &config, &mut progress)?
+            stage1(&init, &samples, &params.train, &mut progress)?
         };
         let summary = loss_summary(Self::NAME, &report);
         put_model(ctx, "model", &model, init_stats.as_ref(), &summary)?;

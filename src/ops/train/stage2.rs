@@ -1,20 +1,18 @@
 //! `train.stage2`: GRA Stage 2: the action head φ_a added and the policy trained on real frames
-//! with L = L_act (L1 on normalized chunks) + λ·L_2D, LoRA on φ_v and the LM, h_2D continuing
-//! from `init`. The ablations are parameters: w/o Stage 1 = `init` from train.pretrain;
+//! with L = L_act (L1 on normalized chunks) + λ·L_2D^r (the spatial representation anchor),
+//! LoRA on φ_v and the LM, h_2D continuing from `init`. The ablations are parameters: w/o Stage 1 = `init` from train.pretrain;
 //! w/o anchor = `anchor_weight = 0`; w/o geometric path = `aux_target = "retargeted_actions"`
 //! (h_2D anchored to the recorded delta actions, after a Stage 1 with the same target).
 
-use super::{
-    TRAINING_DETERMINISM, check_schedule, default_batch_size, default_steps, train_config,
-};
+use super::{TRAINING_DETERMINISM, located};
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
 use crate::ops::model_tree::{
     forward_progress, loss_summary, put_model, read_dataset, read_model, stats_or,
 };
 use crate::policy::{
-    AugmentConfig, AuxTarget, OptimizerConfig, SampleOptions, Stage2Config, policy_dataset,
-    renormalize_actions, stage2,
+    AuxTarget, SampleOptions, Stage2Config, TrainConfig, policy_dataset, renormalize_actions,
+    stage2,
 };
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -22,31 +20,26 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Stage2Params {
-    /// Optimisation steps. Default 300 (paper: 10 K).
-    #[serde(default = "default_steps")]
-    pub steps: usize,
-    /// Default 16 (paper: 16).
-    #[serde(default = "default_batch_size")]
-    pub batch_size: usize,
-    /// Default 0.
+    /// The schedule: `steps` (default 300; paper: 10 K), `batch_size` (16), `seed` (0),
+    /// `optimizer` (the paper's AdamW, lr 5e-4, wd 0.01, cosine with warm-up), `augment`.
     #[serde(default)]
-    pub seed: u64,
-    /// λ, the weight of the anchor L_2D. Default 0.5 (paper); 0 is the no-anchor ablation.
-    #[serde(default = "default_anchor_weight")]
+    pub train: TrainConfig,
+    /// λ, the weight of the anchor L_2D^r (required; the paper's 0.5 is `paper.anchor_weight`
+    /// in recipes/paper.toml); 0 is the no-anchor ablation.
     pub anchor_weight: f64,
     /// What the anchor regresses on real frames: `waypoints` (y^r, default) or
     /// `retargeted_actions` (the no-geometric-path ablation: the first K recorded deltas).
     #[serde(default)]
     pub aux_target: AuxTarget,
-    /// Default: the paper's AdamW (lr 5e-4, wd 0.01), cosine with warm-up (paper: 500 steps).
-    #[serde(default)]
-    pub optimizer: OptimizerConfig,
-    #[serde(default)]
-    pub augment: AugmentConfig,
 }
 
-fn default_anchor_weight() -> f64 {
-    0.5
+impl Stage2Params {
+    fn config(&self) -> Stage2Config {
+        Stage2Config {
+            train: self.train.clone(),
+            anchor_weight: self.anchor_weight,
+        }
+    }
 }
 
 pub struct Stage2;
@@ -56,7 +49,7 @@ impl TypedOp for Stage2 {
     const NAME: &'static str = "train.stage2";
     const VERSION: u32 = 1;
     const SUMMARY: &'static str =
-        "GRA Stage 2: L_act + λ·L_2D on real frames, h_2D from Stage 1 (output `model`)";
+        "GRA Stage 2: L_act + λ·L_2D^r on real frames, h_2D from Stage 1 (output `model`)";
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
@@ -74,11 +67,13 @@ impl TypedOp for Stage2 {
         params: &Stage2Params,
         _context: &PrepareContext,
     ) -> Result<serde_json::Value, ParamsError> {
-        check_schedule(params.steps, params.batch_size, &params.optimizer)?;
-        if !(params.anchor_weight.is_finite() && params.anchor_weight >= 0.0) {
-            return Err(ParamsError::at("anchor_weight", "must be a number ≥ 0")
-                .with_hint("the paper's λ is 0.5; 0 is the no-anchor ablation"));
-        }
+        params.config().validate().map_err(|e| {
+            let error = located(e);
+            match error.path.len() {
+                1 => error.with_hint("the paper's λ is 0.5; 0 is the no-anchor ablation"),
+                _ => error,
+            }
+        })?;
         Ok(serde_json::Value::Null)
     }
 
@@ -112,16 +107,7 @@ impl TypedOp for Stage2 {
             samples.len(),
             params.anchor_weight
         ));
-        let config = Stage2Config {
-            train: train_config(
-                params.steps,
-                params.batch_size,
-                params.seed,
-                &params.optimizer,
-                &params.augment,
-            ),
-            anchor_weight: params.anchor_weight,
-        };
+        let config = params.config();
         let (model, report) = {
             let mut progress = forward_progress(ctx);
             stage2(&init, &samples, &config, &mut progress)?
