@@ -29,97 +29,25 @@ struct AttentionSizes {
     head_dim: usize,
 }
 
-/// A strided matrix view into a slice: element (i, j) at `offset + i·row_stride + j·column_stride`.
-#[derive(Clone, Copy)]
-struct View {
-    offset: usize,
-    rows: usize,
-    columns: usize,
-    row_stride: usize,
-    column_stride: usize,
-}
-
-impl View {
-    fn new(
-        offset: usize,
-        (rows, columns): (usize, usize),
-        (row_stride, column_stride): (usize, usize),
-    ) -> Self {
-        Self {
-            offset,
-            rows,
-            columns,
-            row_stride,
-            column_stride,
+impl AttentionSizes {
+    /// The sizes of qkv `(B, S, 3W)` with `heads` heads, or an error naming the shapes when W
+    /// does not split into them.
+    fn of(qkv: &[usize], heads: usize) -> Result<Self> {
+        match *qkv {
+            [batch, sequence, three_width]
+                if three_width % 3 == 0 && heads > 0 && (three_width / 3) % heads == 0 =>
+            {
+                Ok(Self {
+                    batch,
+                    sequence,
+                    heads,
+                    head_dim: three_width / 3 / heads,
+                })
+            }
+            _ => candle_core::bail!("attention: qkv {qkv:?} with {heads} heads"),
         }
     }
 
-    /// The same elements read as the transpose.
-    fn t(self) -> Self {
-        Self::new(
-            self.offset,
-            (self.columns, self.rows),
-            (self.column_stride, self.row_stride),
-        )
-    }
-
-    /// Panics unless every element lies inside a slice of `len`.
-    fn check(&self, len: usize) {
-        let last = self.offset
-            + self.rows.saturating_sub(1) * self.row_stride
-            + self.columns.saturating_sub(1) * self.column_stride;
-        assert!(
-            self.rows > 0 && self.columns > 0 && last < len,
-            "strided view out of bounds"
-        );
-    }
-}
-
-/// dst[dv] = (dst[dv] if `accumulate`) + alpha · lhs[lv] · rhs[rv] on strided views; `dst` must
-/// not be `lhs` or `rhs` (the borrows guarantee it).
-#[allow(clippy::too_many_arguments)]
-fn gemm_views<T: Real>(
-    dst: &mut [T],
-    dv: View,
-    lhs: &[T],
-    lv: View,
-    rhs: &[T],
-    rv: View,
-    alpha: f64,
-    accumulate: bool,
-) {
-    assert!(dv.rows == lv.rows && lv.columns == rv.rows && rv.columns == dv.columns);
-    dv.check(dst.len());
-    lv.check(lhs.len());
-    rv.check(rhs.len());
-    // SAFETY: `check` proved that every element each view addresses lies inside its slice, and
-    // `dst` is a unique borrow, so it overlaps neither operand.
-    unsafe {
-        gemm::gemm(
-            dv.rows,
-            dv.columns,
-            lv.columns,
-            dst.as_mut_ptr().add(dv.offset),
-            dv.column_stride as isize,
-            dv.row_stride as isize,
-            accumulate,
-            lhs.as_ptr().add(lv.offset),
-            lv.column_stride as isize,
-            lv.row_stride as isize,
-            rhs.as_ptr().add(rv.offset),
-            rv.column_stride as isize,
-            rv.row_stride as isize,
-            T::from_f64(1.0),
-            T::from_f64(alpha),
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        );
-    }
-}
-
-impl AttentionSizes {
     /// The (S, D) view of head `h`'s part `part` (0 q, 1 k, 2 v) of batch element `b` in qkv.
     fn qkv_view(&self, b: usize, h: usize, part: usize) -> View {
         let width = self.heads * self.head_dim;
@@ -220,7 +148,7 @@ fn attention_backward<T: Real>(
     let mut dqkv = vec![zero; qkv.len()];
     // dP, then dS, of one head `(S, S)`.
     let mut ds = vec![zero; s * s];
-    let dsv = View::new(0, (s, s), (s, 1));
+    let dsv = View::row_major(s, s);
     for b in 0..z.batch {
         for h in 0..z.heads {
             let pv = z.p_view(b, h);
@@ -273,79 +201,46 @@ fn attention_backward<T: Real>(
     dqkv
 }
 
-impl CustomOp2 for AttentionOp {
-    fn name(&self) -> &'static str {
-        "gra-attention"
-    }
+impl Kernel<2> for AttentionOp {
+    const NAME: &'static str = "gra-attention";
 
-    fn cpu_fwd(
+    fn forward<T: Real>(
         &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let (batch, sequence, three_width) = l1.shape().dims3()?;
-        let width = three_width / 3;
-        if three_width % 3 != 0
-            || width % self.heads != 0
-            || l2.shape().elem_count() != batch * sequence
-        {
+        [qkv, mask]: [&[T]; 2],
+        [qkv_layout, mask_layout]: [&Layout; 2],
+    ) -> Result<(Vec<T>, Shape)> {
+        let sizes = AttentionSizes::of(qkv_layout.dims(), self.heads)?;
+        if mask_layout.shape().elem_count() != sizes.batch * sizes.sequence {
             candle_core::bail!(
                 "attention: qkv {:?} with {} heads, mask {:?}",
-                l1.dims(),
+                qkv_layout.dims(),
                 self.heads,
-                l2.dims()
+                mask_layout.dims()
             );
         }
-        let sizes = AttentionSizes {
-            batch,
-            sequence,
-            heads: self.heads,
-            head_dim: width / self.heads,
-        };
-        let (out, p) = with_float!(storage_dtype(s1), T => {
-            let (out, p) = attention_forward(slice::<T>(s1, l1)?, slice::<T>(s2, l2)?, sizes, self.scale);
-            (T::to_cpu_storage_owned(out), T::to_cpu_storage_owned(p))
-        });
-        *self.probabilities.lock().expect("fused op lock") = Some(p);
-        Ok((out, Shape::from((batch, sequence, width))))
+        let (out, p) = attention_forward(qkv, mask, sizes, self.scale);
+        *self.probabilities.lock().expect("fused op lock") = Some(T::to_cpu_storage_owned(p));
+        let width = sizes.heads * sizes.head_dim;
+        Ok((out, Shape::from((sizes.batch, sizes.sequence, width))))
     }
 
-    fn bwd(
+    fn gradients<T: Real>(
         &self,
-        qkv: &Tensor,
-        _mask: &Tensor,
-        _res: &Tensor,
-        grad: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        [qkv, _mask]: [&Tensor; 2],
+        [qkv_values, _]: [&[T]; 2],
+        g: &[T],
+    ) -> Result<[Option<Tensor>; 2]> {
         if !qkv.track_op() {
-            return Ok((None, None));
+            return Ok([None, None]);
         }
-        let (batch, sequence, three_width) = qkv.dims3()?;
-        let sizes = AttentionSizes {
-            batch,
-            sequence,
-            heads: self.heads,
-            head_dim: three_width / 3 / self.heads,
-        };
-        let (q_t, q_l) = storage_of(&qkv.detach())?;
-        let (g_t, g_l) = storage_of(grad)?;
-        let (q_s, g_s) = (q_t.storage_and_layout().0, g_t.storage_and_layout().0);
+        let sizes = AttentionSizes::of(qkv.dims(), self.heads)?;
         let p = self.probabilities.lock().expect("fused op lock");
         let Some(p) = p.as_ref() else {
             candle_core::bail!("attention: backward before forward");
         };
-        with_float!(qkv.dtype(), T => {
-            let dqkv = attention_backward(
-                host::<T>(&q_s, &q_l)?,
-                T::cpu_storage_as_slice(p)?,
-                host::<T>(&g_s, &g_l)?,
-                sizes,
-                self.scale,
-            );
-            Ok((Some(tensor(dqkv, qkv.dims())?), None))
-        })
+        let p = T::cpu_storage_as_slice(p)?;
+        let dqkv = attention_backward(qkv_values, p, g, sizes, self.scale);
+        Ok([Some(tensor(dqkv, qkv.dims())?), None])
     }
 }
 
@@ -355,10 +250,10 @@ impl CustomOp2 for AttentionOp {
 pub fn attention(qkv: &Tensor, mask: &Tensor, heads: usize, scale: f64) -> Result<Tensor> {
     qkv.contiguous()?.apply_op2(
         &mask.detach().contiguous()?,
-        AttentionOp {
+        Op(AttentionOp {
             heads,
             scale,
             probabilities: std::sync::Mutex::new(None),
-        },
+        }),
     )
 }

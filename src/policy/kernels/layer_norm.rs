@@ -8,10 +8,8 @@ use super::*;
 // μ = mean x, σ² = mean (x − μ)², r = 1/√(σ² + ε), y = (x − μ) r;
 // backward dx = r (g − mean g − y · mean(g y)).
 
+#[derive(Clone, Copy)]
 struct LayerNorm {
-    eps: f64,
-}
-struct LayerNormBackward {
     eps: f64,
 }
 
@@ -67,57 +65,23 @@ fn layer_norm_backward_rows<T: Real>(x: &[T], g: &[T], n: usize, eps: f64) -> Ve
     out
 }
 
-impl CustomOp1 for LayerNorm {
-    fn name(&self) -> &'static str {
-        "gra-layer-norm"
+impl RowOp for LayerNorm {
+    const NAME: &'static str = "gra-layer-norm";
+    const BACKWARD_NAME: &'static str = "gra-layer-norm-backward";
+
+    fn rows<T: Real>(&self, x: &[T], width: usize) -> Vec<T> {
+        layer_norm_rows(x, width, self.eps)
     }
 
-    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let n = last_dim(layout);
-        let out = float_storage!(storage, "layer norm", T => layer_norm_rows(
-            slice::<T>(storage, layout)?,
-            n,
-            self.eps
-        ));
-        Ok((out, layout.shape().clone()))
-    }
-
-    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
-        let grad = arg.contiguous()?.apply_op2_no_bwd(
-            &grad_res.contiguous()?,
-            &LayerNormBackward { eps: self.eps },
-        )?;
-        Ok(Some(grad))
-    }
-}
-
-impl CustomOp2 for LayerNormBackward {
-    fn name(&self) -> &'static str {
-        "gra-layer-norm-backward"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let n = last_dim(l1);
-        let out = float_storage!(s1, "layer norm backward", T => layer_norm_backward_rows(
-            slice::<T>(s1, l1)?,
-            slice::<T>(s2, l2)?,
-            n,
-            self.eps,
-        ));
-        Ok((out, l1.shape().clone()))
+    fn backward_rows<T: Real>(&self, x: &[T], g: &[T], width: usize) -> Vec<T> {
+        layer_norm_backward_rows(x, g, width, self.eps)
     }
 }
 
 /// Layer normalisation without affine over the last dimension, differentiable.
 #[cfg(test)]
 pub fn layer_norm_last_dim(x: &Tensor, eps: f64) -> Result<Tensor> {
-    x.contiguous()?.apply_op1(LayerNorm { eps })
+    x.contiguous()?.apply_op1(Op(Rows(LayerNorm { eps })))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -144,40 +108,30 @@ fn affine_rows<T: Real>(x: &[T], gamma: &[T], beta: &[T], eps: f64) -> Vec<T> {
     out
 }
 
-impl candle_core::CustomOp3 for AffineLayerNorm {
-    fn name(&self) -> &'static str {
-        "gra-affine-layer-norm"
-    }
+impl Kernel<3> for AffineLayerNorm {
+    const NAME: &'static str = "gra-affine-layer-norm";
 
-    fn cpu_fwd(
+    fn forward<T: Real>(
         &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        if l2.shape().elem_count() != last_dim(l1) || l3.shape().elem_count() != last_dim(l1) {
+        [x, gamma, beta]: [&[T]; 3],
+        [x_layout, gamma_layout, beta_layout]: [&Layout; 3],
+    ) -> Result<(Vec<T>, Shape)> {
+        let width = last_dim(x_layout);
+        if gamma_layout.shape().elem_count() != width || beta_layout.shape().elem_count() != width {
             candle_core::bail!("layer norm: γ/β do not match the last dimension");
         }
-        let out = float_storage!(s1, "layer norm", T => affine_rows(
-            slice::<T>(s1, l1)?,
-            slice::<T>(s2, l2)?,
-            slice::<T>(s3, l3)?,
-            self.eps,
-        ));
-        Ok((out, l1.shape().clone()))
+        Ok((
+            affine_rows(x, gamma, beta, self.eps),
+            x_layout.shape().clone(),
+        ))
     }
 
-    fn bwd(
+    fn backward(
         &self,
-        x: &Tensor,
-        gamma: &Tensor,
-        beta: &Tensor,
+        [x, gamma, beta]: [&Tensor; 3],
         _res: &Tensor,
         grad: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+    ) -> Result<[Option<Tensor>; 3]> {
         let x_d = x.detach().contiguous()?;
         let grad = grad.contiguous()?;
         let rows = x_d.elem_count() / last_dim(x_d.layout()).max(1);
@@ -187,7 +141,7 @@ impl candle_core::CustomOp3 for AffineLayerNorm {
                 x_d.apply_op3_no_bwd(
                     &gamma.detach().contiguous()?,
                     &grad,
-                    &AffineLayerNormBackward { eps: self.eps },
+                    &Op(AffineLayerNormBackward { eps: self.eps }),
                 )
             })
             .transpose()?;
@@ -195,7 +149,7 @@ impl candle_core::CustomOp3 for AffineLayerNorm {
         let dgamma = gamma
             .track_op()
             .then(|| {
-                let normalised = x_d.apply_op1_no_bwd(&LayerNorm { eps: self.eps })?;
+                let normalised = x_d.apply_op1_no_bwd(&Op(Rows(LayerNorm { eps: self.eps })))?;
                 (normalised * &grad)?.reshape((rows, width))?.sum(0)
             })
             .transpose()?;
@@ -203,38 +157,25 @@ impl candle_core::CustomOp3 for AffineLayerNorm {
             .track_op()
             .then(|| grad.reshape((rows, width))?.sum(0))
             .transpose()?;
-        Ok((dx, dgamma, dbeta))
+        Ok([dx, dgamma, dbeta])
     }
 }
 
-impl candle_core::CustomOp3 for AffineLayerNormBackward {
-    fn name(&self) -> &'static str {
-        "gra-affine-layer-norm-backward"
-    }
+impl Kernel<3> for AffineLayerNormBackward {
+    const NAME: &'static str = "gra-affine-layer-norm-backward";
 
-    fn cpu_fwd(
+    /// dx = r (h − mean h − n · mean(h n)) with h = g ⊙ γ: the plain backward pass of h.
+    fn forward<T: Real>(
         &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        fn run<T: Real>(x: &[T], gamma: &[T], g: &[T], eps: f64) -> Vec<T> {
-            let scaled: Vec<T> = g
-                .chunks_exact(gamma.len())
-                .flat_map(|row| row.iter().zip(gamma).map(|(&a, &b)| a * b))
-                .collect();
-            layer_norm_backward_rows(x, &scaled, gamma.len(), eps)
-        }
-        let out = float_storage!(s1, "layer norm backward", T => run(
-            slice::<T>(s1, l1)?,
-            slice::<T>(s2, l2)?,
-            slice::<T>(s3, l3)?,
-            self.eps,
-        ));
-        Ok((out, l1.shape().clone()))
+        [x, gamma, g]: [&[T]; 3],
+        [x_layout, _, _]: [&Layout; 3],
+    ) -> Result<(Vec<T>, Shape)> {
+        let scaled: Vec<T> = g
+            .chunks_exact(gamma.len())
+            .flat_map(|row| row.iter().zip(gamma).map(|(&a, &b)| a * b))
+            .collect();
+        let out = layer_norm_backward_rows(x, &scaled, gamma.len(), self.eps);
+        Ok((out, x_layout.shape().clone()))
     }
 }
 
@@ -243,6 +184,6 @@ pub fn affine_layer_norm(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64) ->
     x.contiguous()?.apply_op3(
         &gamma.contiguous()?,
         &beta.contiguous()?,
-        AffineLayerNorm { eps },
+        Op(AffineLayerNorm { eps }),
     )
 }

@@ -34,114 +34,112 @@ fn fold_adapter<T: Real>(
     s: f64,
 ) -> Vec<T> {
     let mut folded = w.to_vec();
-    gemm_into(&mut folded, a, false, bm, false, (k, r, n), s, true);
+    gemm_into(
+        &mut folded,
+        Operand::of(a),
+        Operand::of(bm),
+        (k, r, n),
+        s,
+        true,
+    );
     folded
 }
 
-impl candle_core::CustomOp3 for LoraAdapterOp {
-    fn name(&self) -> &'static str {
-        "gra-lora-adapter"
-    }
+impl Kernel<3> for LoraAdapterOp {
+    const NAME: &'static str = "gra-lora-adapter";
 
-    fn cpu_fwd(
+    fn forward<T: Real>(
         &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let k = last_dim(l1);
-        let rows = l1.shape().elem_count() / k.max(1);
-        let (k2, r) = l2.shape().dims2()?;
-        let (r2, n) = l3.shape().dims2()?;
+        [x, a, bm]: [&[T]; 3],
+        [x_layout, a_layout, b_layout]: [&Layout; 3],
+    ) -> Result<(Vec<T>, Shape)> {
+        let k = last_dim(x_layout);
+        let rows = x_layout.shape().elem_count() / k.max(1);
+        let (k2, r) = a_layout.shape().dims2()?;
+        let (r2, n) = b_layout.shape().dims2()?;
         if k2 != k || r2 != r || self.weight.dims() != [k, n] || self.bias.elem_count() != n {
             candle_core::bail!(
                 "lora linear: shapes x {:?} W {:?} A {:?} B {:?}",
-                l1.dims(),
+                x_layout.dims(),
                 self.weight.dims(),
-                l2.dims(),
-                l3.dims()
+                a_layout.dims(),
+                b_layout.dims()
             );
         }
-        let (w_t, w_l) = storage_of(&self.weight)?;
-        let (b_t, b_l) = storage_of(&self.bias)?;
-        let (w_s, b_s) = (w_t.storage_and_layout().0, b_t.storage_and_layout().0);
-        let (folded, out) = with_float!(storage_dtype(s1), T => {
-            let folded = fold_adapter(
-                host::<T>(&w_s, &w_l)?,
-                slice::<T>(s2, l2)?,
-                slice::<T>(s3, l3)?,
-                (k, r, n),
-                self.scale,
-            );
-            let out = gemm_rows(slice::<T>(s1, l1)?, &folded, host::<T>(&b_s, &b_l)?, rows, k, n);
-            (T::to_cpu_storage_owned(folded), T::to_cpu_storage_owned(out))
-        });
-        *self.folded.lock().expect("fused op lock") = Some(folded);
-        Ok((out, Shape::from(with_last_dim(l1.dims(), n))))
+        let (folded, out) = with_host::<T, _, 2>([&self.weight, &self.bias], |[w, b]| {
+            let folded = fold_adapter(w, a, bm, (k, r, n), self.scale);
+            let out = gemm_rows(x, &folded, b, rows, k, n);
+            Ok((folded, out))
+        })?;
+        *self.folded.lock().expect("fused op lock") = Some(T::to_cpu_storage_owned(folded));
+        Ok((out, Shape::from(with_last_dim(x_layout.dims(), n))))
     }
 
-    fn bwd(
+    fn gradients<T: Real>(
         &self,
-        x: &Tensor,
-        a: &Tensor,
-        bm: &Tensor,
-        _res: &Tensor,
-        grad: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        [x, a, bm]: [&Tensor; 3],
+        [x_values, a_values, b_values]: [&[T]; 3],
+        g: &[T],
+    ) -> Result<[Option<Tensor>; 3]> {
         let (k, r) = a.dims2()?;
         let n = bm.dim(1)?;
         let rows = x.elem_count() / k.max(1);
         let s = self.scale;
-        let (x_t, x_l) = storage_of(&x.detach())?;
-        let (a_t, a_l) = storage_of(&a.detach())?;
-        let (b_t, b_l) = storage_of(&bm.detach())?;
-        let (g_t, g_l) = storage_of(grad)?;
-        let (x_s, a_s, b_s, g_s) = (
-            x_t.storage_and_layout().0,
-            a_t.storage_and_layout().0,
-            b_t.storage_and_layout().0,
-            g_t.storage_and_layout().0,
-        );
         let folded = self.folded.lock().expect("fused op lock");
         let Some(folded) = folded.as_ref() else {
             candle_core::bail!("lora linear: backward before forward");
         };
-        with_float!(x.dtype(), T => {
-            let xv = host::<T>(&x_s, &x_l)?;
-            let av = host::<T>(&a_s, &a_l)?;
-            let bv = host::<T>(&b_s, &b_l)?;
-            let gv = host::<T>(&g_s, &g_l)?;
-            let dx = if x.track_op() {
+        let dx = x
+            .track_op()
+            .then(|| {
                 let folded = T::cpu_storage_as_slice(folded)?;
-                let mut dx = vec![T::from_f64(0.0); rows * k];
-                gemm_into(&mut dx, gv, false, folded, true, (rows, n, k), 1.0, false);
-                Some(tensor(dx, x.dims())?)
-            } else {
-                None
-            };
-            let da = if a.track_op() {
-                let mut h = vec![T::from_f64(0.0); rows * r];
-                gemm_into(&mut h, gv, false, bv, true, (rows, n, r), 1.0, false);
-                let mut da = vec![T::from_f64(0.0); k * r];
-                gemm_into(&mut da, xv, true, &h, false, (k, rows, r), s, false);
-                Some(tensor(da, a.dims())?)
-            } else {
-                None
-            };
-            let db = if bm.track_op() {
-                let mut xa = vec![T::from_f64(0.0); rows * r];
-                gemm_into(&mut xa, xv, false, av, false, (rows, k, r), 1.0, false);
-                let mut db = vec![T::from_f64(0.0); r * n];
-                gemm_into(&mut db, &xa, true, gv, false, (r, rows, n), s, false);
-                Some(tensor(db, bm.dims())?)
-            } else {
-                None
-            };
-            Ok((dx, da, db))
-        })
+                tensor(
+                    product(
+                        Operand::of(g),
+                        Operand::transposed(folded),
+                        (rows, n, k),
+                        1.0,
+                    ),
+                    x.dims(),
+                )
+            })
+            .transpose()?;
+        let da = a
+            .track_op()
+            .then(|| {
+                let h = product(
+                    Operand::of(g),
+                    Operand::transposed(b_values),
+                    (rows, n, r),
+                    1.0,
+                );
+                tensor(
+                    product(
+                        Operand::transposed(x_values),
+                        Operand::of(&h),
+                        (k, rows, r),
+                        s,
+                    ),
+                    a.dims(),
+                )
+            })
+            .transpose()?;
+        let db = bm
+            .track_op()
+            .then(|| {
+                let xa = product(
+                    Operand::of(x_values),
+                    Operand::of(a_values),
+                    (rows, k, r),
+                    1.0,
+                );
+                tensor(
+                    product(Operand::transposed(&xa), Operand::of(g), (r, rows, n), s),
+                    bm.dims(),
+                )
+            })
+            .transpose()?;
+        Ok([dx, da, db])
     }
 }
 
@@ -151,73 +149,59 @@ struct LoraLinearOp {
     scale: f64,
 }
 
-#[allow(clippy::too_many_arguments)]
+/// x W + b + s (x A) B for x `(rows, k)` from `[W; b]` and `[vec A; vec B]`, rank `r`.
 fn lora_rows<T: Real>(
     x: &[T],
     wb: &[T],
     ab: &[T],
     rows: usize,
-    k: usize,
-    n: usize,
-    r: usize,
+    (k, n, r): (usize, usize, usize),
     s: f64,
 ) -> Vec<T> {
     let (w, b) = wb.split_at(k * n);
     let (a, bm) = ab.split_at(k * r);
-    let mut out = repeat_rows(b, rows);
-    gemm_into(&mut out, x, false, w, false, (rows, k, n), 1.0, true);
-    let mut xa = vec![T::from_f64(0.0); rows * r];
-    gemm_into(&mut xa, x, false, a, false, (rows, k, r), 1.0, false);
-    gemm_into(&mut out, &xa, false, bm, false, (rows, r, n), s, true);
+    let mut out = gemm_rows(x, w, b, rows, k, n);
+    let xa = product(Operand::of(x), Operand::of(a), (rows, k, r), 1.0);
+    gemm_into(
+        &mut out,
+        Operand::of(&xa),
+        Operand::of(bm),
+        (rows, r, n),
+        s,
+        true,
+    );
     out
 }
 
-impl candle_core::CustomOp3 for LoraLinearOp {
-    fn name(&self) -> &'static str {
-        "gra-lora-linear"
-    }
+impl Kernel<3> for LoraLinearOp {
+    const NAME: &'static str = "gra-lora-linear";
 
-    fn cpu_fwd(
+    fn forward<T: Real>(
         &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let (rows, k) = l1.shape().dims2()?;
-        let (k1, n) = l2.shape().dims2()?;
+        [x, wb, ab]: [&[T]; 3],
+        [x_layout, wb_layout, ab_layout]: [&Layout; 3],
+    ) -> Result<(Vec<T>, Shape)> {
+        let (rows, k) = x_layout.shape().dims2()?;
+        let (k1, n) = wb_layout.shape().dims2()?;
         let r = self.rank;
-        if k1 != k + 1 || l3.shape().elem_count() != k * r + r * n {
+        if k1 != k + 1 || ab_layout.shape().elem_count() != k * r + r * n {
             candle_core::bail!(
                 "lora linear: shapes {:?} {:?} {:?}",
-                l1.dims(),
-                l2.dims(),
-                l3.dims()
+                x_layout.dims(),
+                wb_layout.dims(),
+                ab_layout.dims()
             );
         }
-        let out = float_storage!(s1, "lora linear", T => lora_rows(
-            slice::<T>(s1, l1)?,
-            slice::<T>(s2, l2)?,
-            slice::<T>(s3, l3)?,
-            rows,
-            k,
-            n,
-            r,
-            self.scale,
-        ));
+        let out = lora_rows(x, wb, ab, rows, (k, n, r), self.scale);
         Ok((out, Shape::from((rows, n))))
     }
 
-    fn bwd(
+    fn backward(
         &self,
-        x: &Tensor,
-        wb: &Tensor,
-        ab: &Tensor,
+        [x, wb, ab]: [&Tensor; 3],
         _res: &Tensor,
         grad: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+    ) -> Result<[Option<Tensor>; 3]> {
         let (k, r) = (x.dim(1)?, self.rank);
         let n = grad.dim(1)?;
         let (x_d, wb_d, ab_d) = (x.detach(), wb.detach(), ab.detach());
@@ -241,7 +225,7 @@ impl candle_core::CustomOp3 for LoraLinearOp {
                 Tensor::cat(&[&da.flatten_all()?, &db.flatten_all()?], 0)
             })
             .transpose()?;
-        Ok((dx, dwb, dab))
+        Ok([dx, dwb, dab])
     }
 }
 
@@ -264,7 +248,7 @@ pub fn lora_linear(
         };
         return x
             .contiguous()?
-            .apply_op3(&a.contiguous()?, &bm.contiguous()?, op);
+            .apply_op3(&a.contiguous()?, &bm.contiguous()?, Op(op));
     }
     let rank = a.dim(1)?;
     let (k, n) = w.dims2()?;
@@ -274,6 +258,6 @@ pub fn lora_linear(
     let ab = Tensor::cat(&[&a.flatten_all()?, &bm.flatten_all()?], 0)?;
     x.reshape((rows, k))?
         .contiguous()?
-        .apply_op3(&wb, &ab, LoraLinearOp { rank, scale })?
+        .apply_op3(&wb, &ab, Op(LoraLinearOp { rank, scale }))?
         .reshape(with_last_dim(&dims, n))
 }

@@ -7,8 +7,8 @@ use super::*;
 // Softmax over the last dimension: y_i = exp(x_i − max x) / Σ_j exp(x_j − max x);
 // backward dx_i = y_i (g_i − Σ_j g_j y_j).
 
+#[derive(Clone, Copy)]
 struct Softmax;
-struct SoftmaxBackward;
 
 fn softmax_rows<T: Real>(x: &[T], n: usize) -> Vec<T> {
     let mut out = vec![T::from_f64(0.0); x.len()];
@@ -49,49 +49,23 @@ fn softmax_backward_rows<T: Real>(y: &[T], g: &[T], n: usize) -> Vec<T> {
     out
 }
 
-impl CustomOp1 for Softmax {
-    fn name(&self) -> &'static str {
-        "gra-softmax-last-dim"
+impl RowOp for Softmax {
+    const NAME: &'static str = "gra-softmax-last-dim";
+    const BACKWARD_NAME: &'static str = "gra-softmax-last-dim-backward";
+    const BACKWARD_READS_OUTPUT: bool = true;
+
+    fn rows<T: Real>(&self, x: &[T], width: usize) -> Vec<T> {
+        softmax_rows(x, width)
     }
 
-    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let n = last_dim(layout);
-        let out =
-            float_storage!(storage, "softmax", T => softmax_rows(slice::<T>(storage, layout)?, n));
-        Ok((out, layout.shape().clone()))
-    }
-
-    fn bwd(&self, _arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
-        let grad = res.apply_op2_no_bwd(&grad_res.contiguous()?, &SoftmaxBackward)?;
-        Ok(Some(grad))
-    }
-}
-
-impl CustomOp2 for SoftmaxBackward {
-    fn name(&self) -> &'static str {
-        "gra-softmax-last-dim-backward"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let n = last_dim(l1);
-        let out = float_storage!(s1, "softmax backward", T => softmax_backward_rows(
-            slice::<T>(s1, l1)?,
-            slice::<T>(s2, l2)?,
-            n,
-        ));
-        Ok((out, l1.shape().clone()))
+    fn backward_rows<T: Real>(&self, y: &[T], g: &[T], width: usize) -> Vec<T> {
+        softmax_backward_rows(y, g, width)
     }
 }
 
 /// Softmax over the last dimension, differentiable (the reference for the masked softmax).
 pub fn softmax_last_dim(x: &Tensor) -> Result<Tensor> {
-    x.contiguous()?.apply_op1(Softmax)
+    x.contiguous()?.apply_op1(Op(Rows(Softmax)))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -139,80 +113,55 @@ fn masked_softmax_rows<T: Real>(
     out
 }
 
-impl CustomOp2 for MaskedSoftmax {
-    fn name(&self) -> &'static str {
-        "gra-masked-softmax"
-    }
+impl Kernel<2> for MaskedSoftmax {
+    const NAME: &'static str = "gra-masked-softmax";
 
-    fn cpu_fwd(
+    fn forward<T: Real>(
         &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let (batch, heads, rows, n) = l1.shape().dims4()?;
-        if l2.shape().elem_count() != batch * n || rows != n {
+        [scores, mask]: [&[T]; 2],
+        [scores_layout, mask_layout]: [&Layout; 2],
+    ) -> Result<(Vec<T>, Shape)> {
+        let (batch, heads, rows, n) = scores_layout.shape().dims4()?;
+        if mask_layout.shape().elem_count() != batch * n || rows != n {
             candle_core::bail!(
                 "masked softmax: mask {:?} for scores {:?}",
-                l2.dims(),
-                l1.dims()
+                mask_layout.dims(),
+                scores_layout.dims()
             );
         }
-        let per_batch = heads * rows;
-        let out = float_storage!(s1, "masked softmax", T => masked_softmax_rows(
-            slice::<T>(s1, l1)?,
-            slice::<T>(s2, l2)?,
-            n,
-            per_batch,
-            self.scale,
-        ));
-        Ok((out, l1.shape().clone()))
+        let out = masked_softmax_rows(scores, mask, n, heads * rows, self.scale);
+        Ok((out, scores_layout.shape().clone()))
     }
 
-    fn bwd(
+    fn backward(
         &self,
-        _scores: &Tensor,
-        _mask: &Tensor,
+        _args: [&Tensor; 2],
         res: &Tensor,
         grad: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let ds = res.apply_op2_no_bwd(
-            &grad.contiguous()?,
-            &MaskedSoftmaxBackward { scale: self.scale },
-        )?;
-        Ok((Some(ds), None))
+    ) -> Result<[Option<Tensor>; 2]> {
+        let backward = Op(MaskedSoftmaxBackward { scale: self.scale });
+        let ds = res
+            .contiguous()?
+            .apply_op2_no_bwd(&grad.contiguous()?, &backward)?;
+        Ok([Some(ds), None])
     }
 }
 
-impl CustomOp2 for MaskedSoftmaxBackward {
-    fn name(&self) -> &'static str {
-        "gra-masked-softmax-backward"
-    }
+impl Kernel<2> for MaskedSoftmaxBackward {
+    const NAME: &'static str = "gra-masked-softmax-backward";
 
-    fn cpu_fwd(
+    /// ds = c · y (g − Σ g y): the plain softmax backward pass, scaled.
+    fn forward<T: Real>(
         &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        fn run<T: Real>(y: &[T], g: &[T], n: usize, scale: f64) -> Vec<T> {
-            let c = T::from_f64(scale);
-            let mut out = softmax_backward_rows(y, g, n);
-            for v in out.iter_mut() {
-                *v *= c;
-            }
-            out
+        [y, g]: [&[T]; 2],
+        [layout, _]: [&Layout; 2],
+    ) -> Result<(Vec<T>, Shape)> {
+        let c = T::from_f64(self.scale);
+        let mut out = softmax_backward_rows(y, g, last_dim(layout));
+        for v in out.iter_mut() {
+            *v *= c;
         }
-        let n = last_dim(l1);
-        let out = float_storage!(s1, "masked softmax backward", T => run(
-            slice::<T>(s1, l1)?,
-            slice::<T>(s2, l2)?,
-            n,
-            self.scale,
-        ));
-        Ok((out, l1.shape().clone()))
+        Ok((out, layout.shape().clone()))
     }
 }
 
@@ -222,5 +171,5 @@ impl CustomOp2 for MaskedSoftmaxBackward {
 pub fn masked_softmax(scores: &Tensor, mask: &Tensor, scale: f64) -> Result<Tensor> {
     scores
         .contiguous()?
-        .apply_op2(&mask.detach().contiguous()?, MaskedSoftmax { scale })
+        .apply_op2(&mask.detach().contiguous()?, Op(MaskedSoftmax { scale }))
 }

@@ -6,6 +6,39 @@ use super::reference::{masked_softmax, softmax_last_dim};
 use super::*;
 use candle_core::{Device, Var};
 
+/// The `(rows, columns)` f64 matrix of sin(i·k), i the row-major index.
+fn sines((rows, columns): (usize, usize), k: f64) -> Tensor {
+    sine_vector(rows * columns, k)
+        .reshape((rows, columns))
+        .unwrap()
+}
+
+/// The f64 vector of sin(i·k), i = 0..n.
+fn sine_vector(n: usize, k: f64) -> Tensor {
+    Tensor::from_iter((0..n).map(|i| (i as f64 * k).sin()), &Device::Cpu).unwrap()
+}
+
+/// The values of an f64 tensor of any shape, row-major.
+fn values_of(t: &Tensor) -> Vec<f64> {
+    t.flatten_all().unwrap().to_vec1().unwrap()
+}
+
+/// The gradient of the scalar `loss` with respect to `x`, row-major.
+fn gradient_of(loss: &Tensor, x: &Tensor) -> Vec<f64> {
+    values_of(loss.backward().unwrap().get(x).unwrap())
+}
+
+/// Asserts that `ours` and `reference` agree element by element within `tolerance`.
+fn assert_close(ours: &[f64], reference: &[f64], tolerance: f64) {
+    assert_eq!(ours.len(), reference.len());
+    for (a, r) in ours.iter().zip(reference) {
+        assert!(
+            (a - r).abs() < tolerance,
+            "{ours:?} vs {reference:?} (tolerance {tolerance})"
+        );
+    }
+}
+
 /// Central finite differences of `sum(f(x) * w)` against the backward pass, in f64.
 fn check(f: impl Fn(&Tensor) -> Result<Tensor>) {
     let device = Device::Cpu;
@@ -16,14 +49,7 @@ fn check(f: impl Fn(&Tensor) -> Result<Tensor>) {
     let w = Tensor::from_vec(weights, (4, 6), &device).unwrap();
     let x = Var::from_vec(values.clone(), (4, 6), &device).unwrap();
     let loss = (f(x.as_tensor()).unwrap() * &w).unwrap().sum_all().unwrap();
-    let grads = loss.backward().unwrap();
-    let analytic: Vec<f64> = grads
-        .get(x.as_tensor())
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
+    let analytic = gradient_of(&loss, x.as_tensor());
     assert_finite_differences(&values, (4, 6), &analytic, |t| {
         (f(t).unwrap() * &w).unwrap().sum_all().unwrap()
     });
@@ -71,26 +97,15 @@ fn gelu_gradient_matches_finite_differences() {
 
 #[test]
 fn linear_gradients_match_finite_differences() {
-    let device = Device::Cpu;
-    let values = |n: usize, k: f64| (0..n).map(move |i| (i as f64 * k).sin());
-    let w = Tensor::from_iter(values(36, 0.7), &device)
-        .unwrap()
-        .reshape((6, 6))
-        .unwrap();
-    let b = Tensor::from_iter(values(6, 1.3), &device).unwrap();
+    let w = sines((6, 6), 0.7);
+    let b = sine_vector(6, 1.3);
     // Gradient with respect to x.
     check(|x| linear(x, &w, &b));
     // Gradient with respect to W (the checked variable is the (4, 6) weight).
-    let x = Tensor::from_iter(values(16, 0.37), &device)
-        .unwrap()
-        .reshape((4, 4))
-        .unwrap();
+    let x = sines((4, 4), 0.37);
     check(|weight| linear(&x, weight, &b));
     // Gradient with respect to b, broadcast over rows by a 4×6 weight of the bias.
-    let w4 = Tensor::from_iter(values(24, 0.9), &device)
-        .unwrap()
-        .reshape((4, 6))
-        .unwrap();
+    let w4 = sines((4, 6), 0.9);
     check(|bias| {
         let row = bias.sum(0)?;
         linear(&x, &w4, &row)
@@ -114,73 +129,31 @@ fn masked_softmax_matches_softmax_and_its_gradient() {
         .unwrap()
         .reshape((1, 1, 6, 6))
         .unwrap();
-    let ours: Vec<f64> = masked_softmax(&x, &mask, 0.7)
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
-    let reference: Vec<f64> = softmax_last_dim(&(x * 0.7).unwrap().broadcast_add(&mask).unwrap())
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
-    for (a, b) in ours.iter().zip(&reference) {
-        assert!((a - b).abs() < 1e-12);
-    }
+    let ours = values_of(&masked_softmax(&x, &mask, 0.7).unwrap());
+    let scaled = (x * 0.7).unwrap().broadcast_add(&mask).unwrap();
+    let reference = values_of(&softmax_last_dim(&scaled).unwrap());
+    assert_close(&ours, &reference, 1e-12);
     assert!(ours[2].abs() < 1e-300 && ours[5].abs() < 1e-300);
 }
 
 #[test]
 fn lora_linear_matches_unfused_ops_and_finite_differences() {
-    let device = Device::Cpu;
-    let values = |n: usize, k: f64| (0..n).map(move |i| (i as f64 * k).sin());
-    let w = Tensor::from_iter(values(36, 0.7), &device)
-        .unwrap()
-        .reshape((6, 6))
-        .unwrap();
-    let b = Tensor::from_iter(values(6, 1.3), &device).unwrap();
-    let a = Tensor::from_iter(values(12, 0.5), &device)
-        .unwrap()
-        .reshape((6, 2))
-        .unwrap();
-    let bm = Tensor::from_iter(values(12, 0.9), &device)
-        .unwrap()
-        .reshape((2, 6))
-        .unwrap();
-    let x = Tensor::from_iter(values(24, 0.37), &device)
-        .unwrap()
-        .reshape((4, 6))
-        .unwrap();
-    let ours: Vec<f64> = lora_linear(&x, &w, &b, &a, &bm, 1.5)
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
+    let w = sines((6, 6), 0.7);
+    let b = sine_vector(6, 1.3);
+    let a = sines((6, 2), 0.5);
+    let bm = sines((2, 6), 0.9);
+    let x = sines((4, 6), 0.37);
+    let ours = values_of(&lora_linear(&x, &w, &b, &a, &bm, 1.5).unwrap());
     let reference = (x.matmul(&w).unwrap().broadcast_add(&b).unwrap()
         + (x.matmul(&a).unwrap().matmul(&bm).unwrap() * 1.5).unwrap())
     .unwrap();
-    let reference: Vec<f64> = reference.flatten_all().unwrap().to_vec1().unwrap();
-    for (o, r) in ours.iter().zip(&reference) {
-        assert!((o - r).abs() < 1e-12);
-    }
+    assert_close(&ours, &values_of(&reference), 1e-12);
     check(|x| lora_linear(x, &w, &b, &a, &bm, 1.5));
     // A as the checked variable: (4, 6) rows are A's transpose for a 4-wide input.
-    let x4 = Tensor::from_iter(values(16, 0.21), &device)
-        .unwrap()
-        .reshape((4, 4))
-        .unwrap();
-    let w4 = Tensor::from_iter(values(24, 0.3), &device)
-        .unwrap()
-        .reshape((4, 6))
-        .unwrap();
-    let b6 = Tensor::from_iter(values(6, 0.8), &device).unwrap();
-    let bm66 = Tensor::from_iter(values(36, 0.6), &device)
-        .unwrap()
-        .reshape((6, 6))
-        .unwrap();
+    let x4 = sines((4, 4), 0.21);
+    let w4 = sines((4, 6), 0.3);
+    let b6 = sine_vector(6, 0.8);
+    let bm66 = sines((6, 6), 0.6);
     check(|at| lora_linear(&x4, &w4, &b6, &at.t()?.contiguous()?.t()?, &bm66, 0.5));
     check(|wt| lora_linear(&x4, wt, &b6, &w4, &bm66, 0.5));
     let a46 = w4.clone();
@@ -201,50 +174,20 @@ fn affine_layer_norm_gradients_match_finite_differences() {
 #[test]
 fn linear_and_affine_norm_match_unfused_candle_ops() {
     let device = Device::Cpu;
-    let x = Tensor::from_iter((0..40).map(|i| (i as f64 * 0.61).sin()), &device)
-        .unwrap()
-        .reshape((5, 8))
-        .unwrap();
+    let x = sines((5, 8), 0.61);
     let w = Tensor::from_iter((0..24).map(|i| (i as f64 * 0.23).cos()), &device)
         .unwrap()
         .reshape((8, 3))
         .unwrap();
     let b = Tensor::new(&[0.5f64, -1.0, 2.0], &device).unwrap();
-    let ours: Vec<f64> = linear(&x, &w, &b)
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
-    let reference: Vec<f64> = x
-        .matmul(&w)
-        .unwrap()
-        .broadcast_add(&b)
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
-    for (a, r) in ours.iter().zip(&reference) {
-        assert!((a - r).abs() < 1e-12, "{ours:?} vs {reference:?}");
-    }
+    let ours = values_of(&linear(&x, &w, &b).unwrap());
+    let reference = values_of(&x.matmul(&w).unwrap().broadcast_add(&b).unwrap());
+    assert_close(&ours, &reference, 1e-12);
     let gamma = Tensor::from_iter((0..8).map(|i| 0.5 + i as f64 * 0.1), &device).unwrap();
     let beta = Tensor::from_iter((0..8).map(|i| i as f64 * -0.2), &device).unwrap();
-    let ours: Vec<f64> = affine_layer_norm(&x, &gamma, &beta, 1e-5)
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
-    let reference: Vec<f64> = candle_nn::ops::layer_norm_slow(&x, &gamma, &beta, 1e-5)
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
-    for (a, r) in ours.iter().zip(&reference) {
-        assert!((a - r).abs() < 1e-9, "{ours:?} vs {reference:?}");
-    }
+    let ours = values_of(&affine_layer_norm(&x, &gamma, &beta, 1e-5).unwrap());
+    let reference = candle_nn::ops::layer_norm_slow(&x, &gamma, &beta, 1e-5).unwrap();
+    assert_close(&ours, &values_of(&reference), 1e-9);
 }
 
 /// The unfused attention the fused op replaced: reshape, permute, q kᵀ, masked softmax, · v.
@@ -284,44 +227,18 @@ fn attention_matches_unfused_ops_and_finite_differences() {
     let qkv = Var::from_vec(values.clone(), shape, &device).unwrap();
     let fused = attention(qkv.as_tensor(), &mask, heads, 1.0 / 2f64.sqrt()).unwrap();
     let reference = reference_attention(qkv.as_tensor(), &mask, heads).unwrap();
-    let (f, r): (Vec<f64>, Vec<f64>) = (
-        fused.flatten_all().unwrap().to_vec1().unwrap(),
-        reference.flatten_all().unwrap().to_vec1().unwrap(),
-    );
-    for (a, b) in f.iter().zip(&r) {
-        assert!((a - b).abs() < 1e-12, "{f:?} vs {r:?}");
-    }
+    assert_close(&values_of(&fused), &values_of(&reference), 1e-12);
     let loss = |t: &Tensor| {
         (attention(t, &mask, heads, 1.0 / 2f64.sqrt()).unwrap() * &weights)
             .unwrap()
             .sum_all()
             .unwrap()
     };
-    let grads = loss(qkv.as_tensor()).backward().unwrap();
-    let analytic: Vec<f64> = grads
-        .get(qkv.as_tensor())
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
-    let reference_grads = (reference * &weights)
-        .unwrap()
-        .sum_all()
-        .unwrap()
-        .backward()
-        .unwrap();
-    let reference_grad: Vec<f64> = reference_grads
-        .get(qkv.as_tensor())
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
+    let analytic = gradient_of(&loss(qkv.as_tensor()), qkv.as_tensor());
+    let reference_loss = (reference * &weights).unwrap().sum_all().unwrap();
+    let reference_grad = gradient_of(&reference_loss, qkv.as_tensor());
     assert_finite_differences(&values, shape, &analytic, loss);
-    for (reference, ours) in reference_grad.iter().zip(&analytic) {
-        assert!((reference - ours).abs() < 1e-10);
-    }
+    assert_close(&analytic, &reference_grad, 1e-10);
 }
 
 #[test]
@@ -353,25 +270,15 @@ fn fast_f32_erf_is_within_its_bound() {
 fn forward_values_match_reference_formulas() {
     let device = Device::Cpu;
     let x = Tensor::new(&[[1.0f64, 2.0, 3.0]], &device).unwrap();
-    let s: Vec<f64> = softmax_last_dim(&x)
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
+    let s = values_of(&softmax_last_dim(&x).unwrap());
     let z: f64 = [1.0f64, 2.0, 3.0].iter().map(|v| v.exp()).sum();
     for (i, v) in [1.0f64, 2.0, 3.0].iter().enumerate() {
         assert!((s[i] - v.exp() / z).abs() < 1e-12);
     }
-    let n: Vec<f64> = layer_norm_last_dim(&x, 0.0)
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
+    let n = values_of(&layer_norm_last_dim(&x, 0.0).unwrap());
     let sd = (2.0f64 / 3.0).sqrt();
     assert!((n[0] + 1.0 / sd).abs() < 1e-9 && n[1].abs() < 1e-12);
     // GELU(1) = Φ(1) = 0.841344746…
-    let g: Vec<f64> = gelu(&x).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+    let g = values_of(&gelu(&x).unwrap());
     assert!((g[0] - 0.841_344_746_068_542_9).abs() < 1e-7);
 }
