@@ -120,7 +120,9 @@ impl PolicyModel {
         Self::with_dtype(config, tokenizer, seed, DType::F32)
     }
 
-    /// As [`Self::new`] with another float dtype (f64 for gradient checks).
+    /// As [`Self::new`] with another float dtype (f64 for gradient checks). The parameters are
+    /// registered in a fixed order (φ_v, the projector, the LM, φ_a with the proprio input,
+    /// h_2D), each drawn from `seed`.
     pub fn with_dtype(
         config: ModelConfig,
         tokenizer: Tokenizer,
@@ -128,121 +130,19 @@ impl PolicyModel {
         dtype: DType,
     ) -> Result<Self> {
         config.validate()?;
-        if tokenizer.len() > config.max_vocabulary {
-            return Err(PolicyError::Vocabulary {
-                words: tokenizer.len() - 2,
-                capacity: config.max_vocabulary,
-            });
-        }
+        check_vocabulary(&config, &tokenizer)?;
         let c = &config;
         let mut store = ParamStore::new(dtype);
-        let s = &mut store;
-        let patch_embed = Linear::register(
-            s,
-            "vision.patch_embed",
-            c.patch_values(),
-            c.vision_width,
-            None,
-            seed,
-        )?;
-        s.add(
-            "vision.positions",
-            &[c.num_patches(), c.vision_width],
-            Init::Zeros,
-            seed,
-        )?;
-        s.set_values(
-            "vision.positions",
-            sincos_positions_2d(
-                (c.image_height_px / c.patch_size_px) as usize,
-                (c.image_width_px / c.patch_size_px) as usize,
-                c.vision_width,
-            ),
-        )?;
-        let vision_blocks = (0..c.vision_depth)
-            .map(|i| {
-                TransformerBlock::register(
-                    s,
-                    &format!("vision.block{i}"),
-                    c.vision_width,
-                    c.vision_heads,
-                    c.mlp_ratio,
-                    c.lora_rank,
-                    seed,
-                )
-            })
-            .collect::<Result<Vec<_>>>()?;
-        let vision_norm = LayerNorm::register(s, "vision.norm", c.vision_width, seed)?;
+        let (patch_embed, vision_blocks, vision_norm) = register_vision(&mut store, c, seed)?;
         let projector = Mlp::register(
-            s,
+            &mut store,
             "projector",
             &[c.vision_width, c.lm_width, c.lm_width],
             seed,
         )?;
-        // Unit-variance embeddings so instruction and query tokens enter the residual stream at
-        // the scale of the projected visual tokens.
-        s.add(
-            "lm.token_embedding",
-            &[c.max_vocabulary, c.lm_width],
-            Init::Normal(1.0),
-            seed,
-        )?;
-        s.add(
-            "lm.action_queries",
-            &[c.action_queries, c.lm_width],
-            Init::Normal(1.0),
-            seed,
-        )?;
-        s.add(
-            "lm.positions",
-            &[c.lm_sequence_len(), c.lm_width],
-            Init::Normal(0.02),
-            seed,
-        )?;
-        let lm_blocks = (0..c.lm_depth)
-            .map(|i| {
-                TransformerBlock::register(
-                    s,
-                    &format!("lm.block{i}"),
-                    c.lm_width,
-                    c.lm_heads,
-                    c.mlp_ratio,
-                    c.lora_rank,
-                    seed,
-                )
-            })
-            .collect::<Result<Vec<_>>>()?;
-        let lm_norm = LayerNorm::register(s, "lm.norm", c.lm_width, seed)?;
-        let action_head = Mlp::register(
-            s,
-            "action_head",
-            &[
-                c.action_head_input(),
-                c.action_head_hidden,
-                c.action_chunk_values(),
-            ],
-            seed,
-        )?;
-        // OFT's proprio projector: fc → GELU → fc into one LM token; samples without a robot
-        // state (generated frames) get the learned `proprio.missing` token instead.
-        let proprio_projector = if c.proprio_dim > 0 {
-            s.add("proprio.missing", &[1, c.lm_width], Init::Normal(1.0), seed)?;
-            Some(Mlp::register(
-                s,
-                "proprio.projector",
-                &[c.proprio_dim, c.lm_width, c.lm_width],
-                seed,
-            )?)
-        } else {
-            None
-        };
-        let [h1, h2, h3] = c.aux_hidden;
-        let aux_head = Mlp::register(
-            s,
-            "aux_head",
-            &[c.lm_width, h1, h2, h3, c.aux_output_dim],
-            seed,
-        )?;
+        let (lm_blocks, lm_norm) = register_lm(&mut store, c, seed)?;
+        let (action_head, proprio_projector) = register_action_head(&mut store, c, seed)?;
+        let aux_head = register_aux_head(&mut store, c, c.aux_output_dim, seed)?;
         Ok(Self {
             config,
             tokenizer,
@@ -304,13 +204,7 @@ impl PolicyModel {
         }
         self.store.remove_prefix("aux_head.");
         self.config.aux_output_dim = output_dim;
-        let [h1, h2, h3] = self.config.aux_hidden;
-        self.aux_head = Mlp::register(
-            &mut self.store,
-            "aux_head",
-            &[self.config.lm_width, h1, h2, h3, output_dim],
-            seed,
-        )?;
+        self.aux_head = register_aux_head(&mut self.store, &self.config, output_dim, seed)?;
         Ok(())
     }
 
@@ -586,6 +480,152 @@ impl PolicyModel {
         }
         Ok(out)
     }
+}
+
+/// Refuses a tokenizer with more words than the model's embedding table holds.
+fn check_vocabulary(config: &ModelConfig, tokenizer: &Tokenizer) -> Result<()> {
+    if tokenizer.len() > config.max_vocabulary {
+        return Err(PolicyError::Vocabulary {
+            words: tokenizer.len() - 2,
+            capacity: config.max_vocabulary,
+        });
+    }
+    Ok(())
+}
+
+/// Registers φ_v: the patch embedding, the 2-D sine-cosine positions (a parameter, trainable in
+/// pre-training), the transformer blocks and the final norm.
+fn register_vision(
+    s: &mut ParamStore,
+    c: &ModelConfig,
+    seed: u64,
+) -> Result<(Linear, Vec<TransformerBlock>, LayerNorm)> {
+    let patch_embed = Linear::register(
+        s,
+        "vision.patch_embed",
+        c.patch_values(),
+        c.vision_width,
+        None,
+        seed,
+    )?;
+    s.add(
+        "vision.positions",
+        &[c.num_patches(), c.vision_width],
+        Init::Zeros,
+        seed,
+    )?;
+    s.set_values(
+        "vision.positions",
+        sincos_positions_2d(
+            (c.image_height_px / c.patch_size_px) as usize,
+            (c.image_width_px / c.patch_size_px) as usize,
+            c.vision_width,
+        ),
+    )?;
+    let blocks = register_blocks(
+        s,
+        c,
+        "vision",
+        c.vision_depth,
+        c.vision_width,
+        c.vision_heads,
+        seed,
+    )?;
+    let norm = LayerNorm::register(s, "vision.norm", c.vision_width, seed)?;
+    Ok((patch_embed, blocks, norm))
+}
+
+/// Registers the LM: the token embedding, the action queries, the positions, the transformer
+/// blocks and the final norm.
+fn register_lm(
+    s: &mut ParamStore,
+    c: &ModelConfig,
+    seed: u64,
+) -> Result<(Vec<TransformerBlock>, LayerNorm)> {
+    // Unit-variance embeddings so instruction and query tokens enter the residual stream at
+    // the scale of the projected visual tokens.
+    s.add(
+        "lm.token_embedding",
+        &[c.max_vocabulary, c.lm_width],
+        Init::Normal(1.0),
+        seed,
+    )?;
+    s.add(
+        "lm.action_queries",
+        &[c.action_queries, c.lm_width],
+        Init::Normal(1.0),
+        seed,
+    )?;
+    s.add(
+        "lm.positions",
+        &[c.lm_sequence_len(), c.lm_width],
+        Init::Normal(0.02),
+        seed,
+    )?;
+    let blocks = register_blocks(s, c, "lm", c.lm_depth, c.lm_width, c.lm_heads, seed)?;
+    let norm = LayerNorm::register(s, "lm.norm", c.lm_width, seed)?;
+    Ok((blocks, norm))
+}
+
+/// Registers the `depth` transformer blocks `{prefix}.block{i}` of one stack.
+fn register_blocks(
+    s: &mut ParamStore,
+    c: &ModelConfig,
+    prefix: &str,
+    depth: usize,
+    width: usize,
+    heads: usize,
+    seed: u64,
+) -> Result<Vec<TransformerBlock>> {
+    (0..depth)
+        .map(|i| {
+            let name = format!("{prefix}.block{i}");
+            TransformerBlock::register(s, &name, width, heads, c.mlp_ratio, c.lora_rank, seed)
+        })
+        .collect()
+}
+
+/// Registers φ_a and, when the model takes a robot state, its proprio input.
+fn register_action_head(
+    s: &mut ParamStore,
+    c: &ModelConfig,
+    seed: u64,
+) -> Result<(Mlp, Option<Mlp>)> {
+    let action_head = Mlp::register(
+        s,
+        "action_head",
+        &[
+            c.action_head_input(),
+            c.action_head_hidden,
+            c.action_chunk_values(),
+        ],
+        seed,
+    )?;
+    // OFT's proprio projector: fc → GELU → fc into one LM token; samples without a robot
+    // state (generated frames) get the learned `proprio.missing` token instead.
+    let proprio_projector = if c.proprio_dim > 0 {
+        s.add("proprio.missing", &[1, c.lm_width], Init::Normal(1.0), seed)?;
+        Some(Mlp::register(
+            s,
+            "proprio.projector",
+            &[c.proprio_dim, c.lm_width, c.lm_width],
+            seed,
+        )?)
+    } else {
+        None
+    };
+    Ok((action_head, proprio_projector))
+}
+
+/// Registers h_2D with `output_dim` outputs.
+fn register_aux_head(
+    s: &mut ParamStore,
+    c: &ModelConfig,
+    output_dim: usize,
+    seed: u64,
+) -> Result<Mlp> {
+    let [h1, h2, h3] = c.aux_hidden;
+    Mlp::register(s, "aux_head", &[c.lm_width, h1, h2, h3, output_dim], seed)
 }
 
 /// Fixed 2-D sine-cosine position embeddings (MAE, He et al. 2022): the first half of the width
