@@ -15,6 +15,7 @@ use super::resample::{GapRun, Interpolation, Pick, ResampleRule, gap_runs, pick}
 use super::ros2_messages::*;
 use super::{Episode, EpisodeMeta, EpisodeStep};
 use crate::camera::Camera;
+use crate::image::RgbImage;
 use mcap::records::Record;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use rayon::prelude::*;
@@ -135,12 +136,22 @@ pub fn read_episode_bytes(
     assemble(gathered, file, options)
 }
 
+/// The topics of the chosen camera.
+struct CameraTopics {
+    image: String,
+    info: String,
+}
+
 fn gather(bytes: &[u8], file: &Path, camera: &str) -> Result<Gathered, EpisodeError> {
-    let image = image_topic(camera);
-    let info = camera_info_topic(camera);
+    let topics = CameraTopics {
+        image: image_topic(camera),
+        info: camera_info_topic(camera),
+    };
     let expected: BTreeMap<String, Ros2Type> = required_topics(camera).into_iter().collect();
     let mut g = Gathered::default();
-    let file_buf = file.to_path_buf();
+    // The channel table lives beside `g` while scanning: a message borrows its topic from it
+    // while being stored into `g`.
+    let mut channels: BTreeMap<u16, String> = BTreeMap::new();
     let mut visit = |record: &Record<'_>| -> Result<(), EpisodeError> {
         match record {
             Record::Schema { header, .. } => {
@@ -148,33 +159,13 @@ fn gather(bytes: &[u8], file: &Path, camera: &str) -> Result<Gathered, EpisodeEr
                     .insert(header.id, (header.name.clone(), header.encoding.clone()));
             }
             Record::Channel(channel) => {
-                if let Some(ty) = expected.get(&channel.topic) {
-                    let (name, encoding) = g
-                        .schemas
-                        .get(&channel.schema_id)
-                        .cloned()
-                        .unwrap_or_default();
-                    if name != ty.schema_name()
-                        || encoding != SCHEMA_ENCODING
-                        || channel.message_encoding != MESSAGE_ENCODING
-                    {
-                        return Err(EpisodeError::WrongSchema {
-                            file: file_buf.clone(),
-                            topic: channel.topic.clone(),
-                            expected: format!(
-                                "{} ({SCHEMA_ENCODING}/{MESSAGE_ENCODING})",
-                                ty.schema_name()
-                            ),
-                            found: format!("{name} ({encoding}/{})", channel.message_encoding),
-                        });
-                    }
-                }
-                g.channels.insert(channel.id, channel.topic.clone());
+                check_channel_schema(channel, &expected, &g.schemas, file)?;
+                channels.insert(channel.id, channel.topic.clone());
             }
             Record::Message { header, data } => {
-                let Some(topic) = g.channels.get(&header.channel_id) else {
+                let Some(topic) = channels.get(&header.channel_id) else {
                     return Err(EpisodeError::Malformed {
-                        file: file_buf.clone(),
+                        file: file.to_path_buf(),
                         detail: format!(
                             "message at log time {} ns on unknown channel {}",
                             header.log_time, header.channel_id
@@ -182,97 +173,11 @@ fn gather(bytes: &[u8], file: &Path, camera: &str) -> Result<Gathered, EpisodeEr
                         after: LogPlace::default(),
                     });
                 };
-                let t = header.log_time;
                 *g.counts.entry(topic.clone()).or_insert(0) += 1;
-                let bad = |detail: String| EpisodeError::BadMessage {
-                    file: file_buf.clone(),
-                    place: place(topic, t),
-                    detail,
-                };
-                let non_finite = |field| EpisodeError::NonFinite {
-                    file: file_buf.clone(),
-                    place: place(topic, t),
-                    field,
-                };
-                if *topic == image {
-                    let m = CompressedImage::decode(data).map_err(|e| bad(e.to_string()))?;
-                    g.images.push(Sample {
-                        log_time_ns: t,
-                        stamp_ns: Some(m.header.stamp_ns),
-                        value: m.data.to_vec(),
-                    });
-                } else if *topic == info {
-                    if g.camera_info.is_none() {
-                        g.camera_info =
-                            Some(CameraInfo::decode(data).map_err(|e| bad(e.to_string()))?);
-                    }
-                } else if topic == TOPIC_TF_STATIC {
-                    g.transforms
-                        .extend(decode_tf(data).map_err(|e| bad(e.to_string()))?);
-                } else if topic == TOPIC_JOINT_STATES {
-                    let m = JointState::decode(data).map_err(|e| bad(e.to_string()))?;
-                    if m.position.iter().any(|v| !v.is_finite()) {
-                        return Err(non_finite("joint_states.position"));
-                    }
-                    g.joints.push(Sample {
-                        log_time_ns: t,
-                        stamp_ns: Some(m.header.stamp_ns),
-                        value: m.position,
-                    });
-                } else if topic == TOPIC_EE_POSE {
-                    let m = PoseStamped::decode(data).map_err(|e| bad(e.to_string()))?;
-                    let pose = isometry(m.position_m, m.orientation_xyzw)
-                        .ok_or_else(|| non_finite("ee_pose.pose"))?;
-                    g.poses.push(Sample {
-                        log_time_ns: t,
-                        stamp_ns: Some(m.header.stamp_ns),
-                        value: pose,
-                    });
-                } else if topic == TOPIC_GRIPPER_WIDTH {
-                    let width = decode_float64(data).map_err(|e| bad(e.to_string()))?;
-                    if !width.is_finite() {
-                        return Err(non_finite("gripper_width.data"));
-                    }
-                    g.gripper.push(Sample {
-                        log_time_ns: t,
-                        stamp_ns: None,
-                        value: width,
-                    });
-                } else if topic == TOPIC_ACTION {
-                    let values = decode_float64_array(data).map_err(|e| bad(e.to_string()))?;
-                    let action: [f64; 7] = values.as_slice().try_into().map_err(|_| {
-                        bad(format!("action has {} values, expected 7", values.len()))
-                    })?;
-                    if action.iter().any(|v| !v.is_finite()) {
-                        return Err(non_finite("action.data"));
-                    }
-                    g.actions.push(Sample {
-                        log_time_ns: t,
-                        stamp_ns: None,
-                        value: action,
-                    });
-                } else if topic == TOPIC_INSTRUCTION && g.instruction.is_none() {
-                    g.instruction = Some(decode_string(data).map_err(|e| bad(e.to_string()))?);
-                }
+                store_message(&mut g, &topics, topic, header.log_time, data, file)?;
             }
             Record::Attachment { header, data, .. } => {
-                let text = || {
-                    String::from_utf8(data.to_vec()).map_err(|_| EpisodeError::BadMetadata {
-                        file: file_buf.clone(),
-                        detail: format!("attachment `{}` is not UTF-8", header.name),
-                    })
-                };
-                if header.name == URDF_ATTACHMENT {
-                    g.urdf = Some(text()?);
-                } else if header.name == CALIBRATION_ATTACHMENT {
-                    let parsed = CalibrationFile::from_toml(&text()?).map_err(|e| {
-                        EpisodeError::BadMetadata {
-                            file: file_buf.clone(),
-                            detail: format!("attachment `{CALIBRATION_ATTACHMENT}`: {e}"),
-                        }
-                    })?;
-                    g.calibration = Some(parsed);
-                }
+                store_attachment(&mut g, &header.name, data, file)?;
             }
             Record::Metadata(m) if m.name == METADATA_NAME => {
                 g.metadata = Some(m.metadata.clone());
@@ -282,7 +187,144 @@ fn gather(bytes: &[u8], file: &Path, camera: &str) -> Result<Gathered, EpisodeEr
         Ok(())
     };
     scan_records(bytes, file, ChunkView::RecordsOnly, &mut visit)?;
+    g.channels = channels;
     Ok(g)
+}
+
+/// Refuses a layout topic whose channel has another schema or encoding than the layout's.
+fn check_channel_schema(
+    channel: &mcap::records::Channel,
+    expected: &BTreeMap<String, Ros2Type>,
+    schemas: &BTreeMap<u16, (String, String)>,
+    file: &Path,
+) -> Result<(), EpisodeError> {
+    let Some(ty) = expected.get(&channel.topic) else {
+        return Ok(());
+    };
+    let (name, encoding) = schemas.get(&channel.schema_id).cloned().unwrap_or_default();
+    if name != ty.schema_name()
+        || encoding != SCHEMA_ENCODING
+        || channel.message_encoding != MESSAGE_ENCODING
+    {
+        return Err(EpisodeError::WrongSchema {
+            file: file.to_path_buf(),
+            topic: channel.topic.clone(),
+            expected: format!(
+                "{} ({SCHEMA_ENCODING}/{MESSAGE_ENCODING})",
+                ty.schema_name()
+            ),
+            found: format!("{name} ({encoding}/{})", channel.message_encoding),
+        });
+    }
+    Ok(())
+}
+
+/// Decodes one message of a layout topic into its stream (other topics are only counted).
+fn store_message(
+    g: &mut Gathered,
+    topics: &CameraTopics,
+    topic: &str,
+    t: u64,
+    data: &[u8],
+    file: &Path,
+) -> Result<(), EpisodeError> {
+    let bad = |detail: String| EpisodeError::BadMessage {
+        file: file.to_path_buf(),
+        place: place(topic, t),
+        detail,
+    };
+    let non_finite = |field| EpisodeError::NonFinite {
+        file: file.to_path_buf(),
+        place: place(topic, t),
+        field,
+    };
+    if topic == topics.image {
+        let m = CompressedImage::decode(data).map_err(|e| bad(e.to_string()))?;
+        g.images.push(Sample {
+            log_time_ns: t,
+            stamp_ns: Some(m.header.stamp_ns),
+            value: m.data.to_vec(),
+        });
+    } else if topic == topics.info {
+        if g.camera_info.is_none() {
+            g.camera_info = Some(CameraInfo::decode(data).map_err(|e| bad(e.to_string()))?);
+        }
+    } else if topic == TOPIC_TF_STATIC {
+        g.transforms
+            .extend(decode_tf(data).map_err(|e| bad(e.to_string()))?);
+    } else if topic == TOPIC_JOINT_STATES {
+        let m = JointState::decode(data).map_err(|e| bad(e.to_string()))?;
+        if m.position.iter().any(|v| !v.is_finite()) {
+            return Err(non_finite("joint_states.position"));
+        }
+        g.joints.push(Sample {
+            log_time_ns: t,
+            stamp_ns: Some(m.header.stamp_ns),
+            value: m.position,
+        });
+    } else if topic == TOPIC_EE_POSE {
+        let m = PoseStamped::decode(data).map_err(|e| bad(e.to_string()))?;
+        let pose =
+            isometry(m.position_m, m.orientation_xyzw).ok_or_else(|| non_finite("ee_pose.pose"))?;
+        g.poses.push(Sample {
+            log_time_ns: t,
+            stamp_ns: Some(m.header.stamp_ns),
+            value: pose,
+        });
+    } else if topic == TOPIC_GRIPPER_WIDTH {
+        let width = decode_float64(data).map_err(|e| bad(e.to_string()))?;
+        if !width.is_finite() {
+            return Err(non_finite("gripper_width.data"));
+        }
+        g.gripper.push(Sample {
+            log_time_ns: t,
+            stamp_ns: None,
+            value: width,
+        });
+    } else if topic == TOPIC_ACTION {
+        let values = decode_float64_array(data).map_err(|e| bad(e.to_string()))?;
+        let action: [f64; 7] = values
+            .as_slice()
+            .try_into()
+            .map_err(|_| bad(format!("action has {} values, expected 7", values.len())))?;
+        if action.iter().any(|v| !v.is_finite()) {
+            return Err(non_finite("action.data"));
+        }
+        g.actions.push(Sample {
+            log_time_ns: t,
+            stamp_ns: None,
+            value: action,
+        });
+    } else if topic == TOPIC_INSTRUCTION && g.instruction.is_none() {
+        g.instruction = Some(decode_string(data).map_err(|e| bad(e.to_string()))?);
+    }
+    Ok(())
+}
+
+/// Keeps the URDF and calibration attachments (others are ignored).
+fn store_attachment(
+    g: &mut Gathered,
+    name: &str,
+    data: &[u8],
+    file: &Path,
+) -> Result<(), EpisodeError> {
+    let text = || {
+        String::from_utf8(data.to_vec()).map_err(|_| EpisodeError::BadMetadata {
+            file: file.to_path_buf(),
+            detail: format!("attachment `{name}` is not UTF-8"),
+        })
+    };
+    if name == URDF_ATTACHMENT {
+        g.urdf = Some(text()?);
+    } else if name == CALIBRATION_ATTACHMENT {
+        let parsed =
+            CalibrationFile::from_toml(&text()?).map_err(|e| EpisodeError::BadMetadata {
+                file: file.to_path_buf(),
+                detail: format!("attachment `{CALIBRATION_ATTACHMENT}`: {e}"),
+            })?;
+        g.calibration = Some(parsed);
+    }
+    Ok(())
 }
 
 /// Sorts a stream by log time and checks that its sensor clock advances with it.
@@ -423,21 +465,22 @@ fn lerp(a: f64, b: f64, w: f64) -> f64 {
     a + (b - a) * w
 }
 
-fn assemble(
-    mut g: Gathered,
+/// Checks that every layout topic is present, reads the camera and metadata, and sorts each
+/// stream (all joint messages must have one length).
+fn check_streams(
+    g: &mut Gathered,
     file: &Path,
-    options: &ReadOptions,
-) -> Result<(Episode, ReadReport), EpisodeError> {
-    let camera_name = options.camera.as_str();
+    camera_name: &str,
+) -> Result<(Camera, EpisodeMeta), EpisodeError> {
     let image = image_topic(camera_name);
     // Presence first, in layout order, so the error names the first missing topic.
     for (topic, _) in required_topics(camera_name) {
         if g.counts.get(&topic).copied().unwrap_or(0) == 0 {
-            return Err(missing(file, &topic, &g));
+            return Err(missing(file, &topic, g));
         }
     }
-    let camera = camera_from(&g, file, camera_name)?;
-    let meta = meta_from(&g, file)?;
+    let camera = camera_from(g, file, camera_name)?;
+    let meta = meta_from(g, file)?;
     sort_and_check(&mut g.images, file, &image)?;
     sort_and_check(&mut g.joints, file, TOPIC_JOINT_STATES)?;
     sort_and_check(&mut g.poses, file, TOPIC_EE_POSE)?;
@@ -454,21 +497,51 @@ fn assemble(
             ),
         });
     }
+    Ok((camera, meta))
+}
 
-    // The control clock: t_k = t_0 + round(k · 1e9 / hz), from the first to the last command.
-    let t0 = g.actions[0].log_time_ns;
-    let t_end = g.actions[g.actions.len() - 1].log_time_ns;
-    let period_ns = 1e9 / options.control_hz;
+/// The control clock: t_k = t_0 + round(k · 1e9 / hz), from the first to the last command;
+/// returns t_0 and the ticks.
+fn control_clock(actions: &[Sample<[f64; 7]>], control_hz: f64) -> (u64, Vec<u64>) {
+    let t0 = actions[0].log_time_ns;
+    let t_end = actions[actions.len() - 1].log_time_ns;
+    let period_ns = 1e9 / control_hz;
     let ticks = ((t_end - t0) as f64 / period_ns + 0.5).floor() as usize + 1;
-    let grid: Vec<u64> = (0..ticks)
+    let grid = (0..ticks)
         .map(|k| t0 + (k as f64 * period_ns).round() as u64)
         .collect();
+    (t0, grid)
+}
 
-    let rule = options.resample;
-    let mut report = ReadReport {
-        ticks,
-        ..Default::default()
-    };
+/// Each stream's pick per control tick (`None`: a gap).
+struct Picks {
+    image: Vec<Option<Pick>>,
+    joint: Vec<Option<Pick>>,
+    pose: Vec<Option<Pick>>,
+    gripper: Vec<Option<Pick>>,
+    action: Vec<Option<Pick>>,
+}
+
+impl Picks {
+    /// Whether every stream has a sample at tick `k`.
+    fn complete(&self, k: usize) -> bool {
+        self.image[k].is_some()
+            && self.joint[k].is_some()
+            && self.pose[k].is_some()
+            && self.gripper[k].is_some()
+            && self.action[k].is_some()
+    }
+}
+
+/// Resamples every stream onto the clock, recording each one's largest skew and its gaps.
+fn resample_streams(
+    g: &Gathered,
+    grid: &[u64],
+    image: &str,
+    rule: ResampleRule,
+    report: &mut ReadReport,
+) -> Picks {
+    let ticks = grid.len();
     let mut resample = |topic: &str, stream_times: &[u64], interpolation: Interpolation| {
         let picks: Vec<Option<Pick>> = grid
             .iter()
@@ -485,12 +558,139 @@ fn assemble(
         report.gaps.extend(gap_runs(topic, &holes));
         picks
     };
-    let image_picks = resample(&image, &times(&g.images), Interpolation::Nearest);
-    let joint_picks = resample(TOPIC_JOINT_STATES, &times(&g.joints), rule.interpolation);
-    let pose_picks = resample(TOPIC_EE_POSE, &times(&g.poses), rule.interpolation);
-    let gripper_picks = resample(TOPIC_GRIPPER_WIDTH, &times(&g.gripper), rule.interpolation);
-    let action_picks = resample(TOPIC_ACTION, &times(&g.actions), Interpolation::Nearest);
+    Picks {
+        image: resample(image, &times(&g.images), Interpolation::Nearest),
+        joint: resample(TOPIC_JOINT_STATES, &times(&g.joints), rule.interpolation),
+        pose: resample(TOPIC_EE_POSE, &times(&g.poses), rule.interpolation),
+        gripper: resample(TOPIC_GRIPPER_WIDTH, &times(&g.gripper), rule.interpolation),
+        action: resample(TOPIC_ACTION, &times(&g.actions), Interpolation::Nearest),
+    }
+}
 
+/// Decoded frames and how many kept ticks still use each.
+struct FrameCache {
+    frames: BTreeMap<usize, RgbImage>,
+    uses: BTreeMap<usize, usize>,
+}
+
+impl FrameCache {
+    /// Frame `frame_index` for one tick: the last use moves it out instead of copying it.
+    fn take(&mut self, frame_index: usize) -> Option<RgbImage> {
+        let remaining = self.uses.entry(frame_index).or_insert(1);
+        *remaining -= 1;
+        if *remaining == 0 {
+            self.frames.remove(&frame_index)
+        } else {
+            self.frames.get(&frame_index).cloned()
+        }
+    }
+}
+
+/// The frames the kept ticks show, each decoded once (in parallel: the reader's dominant
+/// cost) and checked against the camera's size.
+fn decode_frames(
+    g: &Gathered,
+    kept: &[usize],
+    image_picks: &[Option<Pick>],
+    camera: &Camera,
+    image: &str,
+    file: &Path,
+) -> Result<FrameCache, EpisodeError> {
+    let needed: BTreeSet<usize> = kept
+        .iter()
+        .filter_map(|&k| image_picks[k].map(Pick::nearest))
+        .collect();
+    let needed: Vec<usize> = needed.into_iter().collect();
+    let decoded: Vec<Result<RgbImage, EpisodeError>> = needed
+        .par_iter()
+        .map(|&i| {
+            let frame =
+                decode_frame(&g.images[i].value).map_err(|detail| EpisodeError::BadMessage {
+                    file: file.to_path_buf(),
+                    place: place(image, g.images[i].log_time_ns),
+                    detail,
+                })?;
+            if (frame.width, frame.height) != (camera.width, camera.height) {
+                return Err(EpisodeError::BadMessage {
+                    file: file.to_path_buf(),
+                    place: place(image, g.images[i].log_time_ns),
+                    detail: format!(
+                        "frame is {}×{}, camera_info says {}×{}",
+                        frame.width, frame.height, camera.width, camera.height
+                    ),
+                });
+            }
+            Ok(frame)
+        })
+        .collect();
+    let mut frames: BTreeMap<usize, RgbImage> = BTreeMap::new();
+    for (i, frame) in needed.iter().zip(decoded) {
+        frames.insert(*i, frame?);
+    }
+    // How many ticks use each frame.
+    let mut uses: BTreeMap<usize, usize> = BTreeMap::new();
+    for &k in kept {
+        if let Some(p) = image_picks[k] {
+            *uses.entry(p.nearest()).or_insert(0) += 1;
+        }
+    }
+    Ok(FrameCache { frames, uses })
+}
+
+/// Joint positions at a pick: the sample, or the linear blend of two.
+fn joints_at(joints: &[Sample<Vec<f64>>], pick: Pick) -> Vec<f64> {
+    match pick {
+        Pick::At(i) => joints[i].value.clone(),
+        Pick::Between(i, w) => joints[i]
+            .value
+            .iter()
+            .zip(&joints[i + 1].value)
+            .map(|(&a, &b)| lerp(a, b, w))
+            .collect(),
+    }
+}
+
+/// End-effector pose at a pick: the sample, or lerped translation and slerped rotation.
+fn pose_at(poses: &[Sample<Isometry3<f64>>], pick: Pick) -> Isometry3<f64> {
+    match pick {
+        Pick::At(i) => poses[i].value,
+        Pick::Between(i, w) => {
+            let (a, b) = (&poses[i].value, &poses[i + 1].value);
+            let translation = a.translation.vector.lerp(&b.translation.vector, w);
+            // Slerp along the shorter arc; antipodal pairs (no unique arc) keep the nearer.
+            let rotation: UnitQuaternion<f64> = a
+                .rotation
+                .try_slerp(&b.rotation, w, 1e-9)
+                .unwrap_or(if w > 0.5 { b.rotation } else { a.rotation });
+            Isometry3::from_parts(Translation3::from(translation), rotation)
+        }
+    }
+}
+
+/// Gripper width at a pick: the sample, or the linear blend of two.
+fn gripper_at(gripper: &[Sample<f64>], pick: Pick) -> f64 {
+    match pick {
+        Pick::At(i) => gripper[i].value,
+        Pick::Between(i, w) => lerp(gripper[i].value, gripper[i + 1].value, w),
+    }
+}
+
+fn assemble(
+    mut g: Gathered,
+    file: &Path,
+    options: &ReadOptions,
+) -> Result<(Episode, ReadReport), EpisodeError> {
+    let camera_name = options.camera.as_str();
+    let image = image_topic(camera_name);
+    let (camera, meta) = check_streams(&mut g, file, camera_name)?;
+    let (t0, grid) = control_clock(&g.actions, options.control_hz);
+    let ticks = grid.len();
+    let rule = options.resample;
+    let mut report = ReadReport {
+        ticks,
+        ..Default::default()
+    };
+    let picks = resample_streams(&g, &grid, &image, rule, &mut report);
     if let (GapPolicy::Fail, Some(run)) = (options.on_gap, report.gaps.first()) {
         return Err(EpisodeError::Gap {
             file: file.to_path_buf(),
@@ -501,115 +701,36 @@ fn assemble(
             max_skew_ns: rule.max_skew_ns,
         });
     }
-    let kept: Vec<usize> = (0..ticks)
-        .filter(|&k| {
-            image_picks[k].is_some()
-                && joint_picks[k].is_some()
-                && pose_picks[k].is_some()
-                && gripper_picks[k].is_some()
-                && action_picks[k].is_some()
-        })
-        .collect();
+    let kept: Vec<usize> = (0..ticks).filter(|&k| picks.complete(k)).collect();
     let kept_set: BTreeSet<usize> = kept.iter().copied().collect();
     report.dropped_steps = (0..ticks).filter(|k| !kept_set.contains(k)).collect();
-
-    // Decode each needed frame once, in parallel (the reader's dominant cost).
-    let needed: BTreeSet<usize> = kept
-        .iter()
-        .filter_map(|&k| image_picks[k].map(Pick::nearest))
-        .collect();
-    let needed: Vec<usize> = needed.into_iter().collect();
-    let decoded: Vec<Result<crate::image::RgbImage, EpisodeError>> = needed
-        .par_iter()
-        .map(|&i| {
-            let frame =
-                decode_frame(&g.images[i].value).map_err(|detail| EpisodeError::BadMessage {
-                    file: file.to_path_buf(),
-                    place: place(&image, g.images[i].log_time_ns),
-                    detail,
-                })?;
-            if (frame.width, frame.height) != (camera.width, camera.height) {
-                return Err(EpisodeError::BadMessage {
-                    file: file.to_path_buf(),
-                    place: place(&image, g.images[i].log_time_ns),
-                    detail: format!(
-                        "frame is {}×{}, camera_info says {}×{}",
-                        frame.width, frame.height, camera.width, camera.height
-                    ),
-                });
-            }
-            Ok(frame)
-        })
-        .collect();
-    let mut frames: BTreeMap<usize, crate::image::RgbImage> = BTreeMap::new();
-    for (i, frame) in needed.iter().zip(decoded) {
-        frames.insert(*i, frame?);
-    }
-    // How many ticks use each frame: the last use moves it out instead of copying it.
-    let mut uses: BTreeMap<usize, usize> = BTreeMap::new();
-    for &k in &kept {
-        if let Some(p) = image_picks[k] {
-            *uses.entry(p.nearest()).or_insert(0) += 1;
-        }
-    }
+    let mut frames = decode_frames(&g, &kept, &picks.image, &camera, &image, file)?;
 
     let mut steps = Vec::with_capacity(kept.len());
     for &k in &kept {
         // Every pick below is Some: `kept` holds only ticks where all streams have one.
         let (Some(ip), Some(jp), Some(pp), Some(gp), Some(ap)) = (
-            image_picks[k],
-            joint_picks[k],
-            pose_picks[k],
-            gripper_picks[k],
-            action_picks[k],
+            picks.image[k],
+            picks.joint[k],
+            picks.pose[k],
+            picks.gripper[k],
+            picks.action[k],
         ) else {
             continue;
         };
-        let joint_positions_rad = match jp {
-            Pick::At(i) => g.joints[i].value.clone(),
-            Pick::Between(i, w) => g.joints[i]
-                .value
-                .iter()
-                .zip(&g.joints[i + 1].value)
-                .map(|(&a, &b)| lerp(a, b, w))
-                .collect(),
-        };
-        let ee_pose = match pp {
-            Pick::At(i) => g.poses[i].value,
-            Pick::Between(i, w) => {
-                let (a, b) = (&g.poses[i].value, &g.poses[i + 1].value);
-                let translation = a.translation.vector.lerp(&b.translation.vector, w);
-                // Slerp along the shorter arc; antipodal pairs (no unique arc) keep the nearer.
-                let rotation: UnitQuaternion<f64> = a
-                    .rotation
-                    .try_slerp(&b.rotation, w, 1e-9)
-                    .unwrap_or(if w > 0.5 { b.rotation } else { a.rotation });
-                Isometry3::from_parts(Translation3::from(translation), rotation)
-            }
-        };
-        let gripper_width_m = match gp {
-            Pick::At(i) => g.gripper[i].value,
-            Pick::Between(i, w) => lerp(g.gripper[i].value, g.gripper[i + 1].value, w),
-        };
-        let frame_index = ip.nearest();
-        let remaining = uses.entry(frame_index).or_insert(1);
-        *remaining -= 1;
-        let frame = if *remaining == 0 {
-            frames.remove(&frame_index)
-        } else {
-            frames.get(&frame_index).cloned()
-        };
-        let image = frame.ok_or_else(|| EpisodeError::BadMessage {
-            file: file.to_path_buf(),
-            place: place(&image, grid[k]),
-            detail: "frame was not decoded".into(),
-        })?;
+        let image = frames
+            .take(ip.nearest())
+            .ok_or_else(|| EpisodeError::BadMessage {
+                file: file.to_path_buf(),
+                place: place(&image, grid[k]),
+                detail: "frame was not decoded".into(),
+            })?;
         steps.push(EpisodeStep {
             time_ns: grid[k] - t0,
             image,
-            joint_positions_rad,
-            ee_pose,
-            gripper_width_m,
+            joint_positions_rad: joints_at(&g.joints, jp),
+            ee_pose: pose_at(&g.poses, pp),
+            gripper_width_m: gripper_at(&g.gripper, gp),
             action: g.actions[ap.nearest()].value,
         });
     }
