@@ -313,6 +313,17 @@ mod tests {
         }
     }
 
+    /// `shape` unrotated with its centre at `centre`.
+    fn unrotated(shape: Shape, centre: &[f64]) -> PlacedShape {
+        at(
+            shape,
+            centre[0],
+            centre[1],
+            centre[2],
+            UnitQuaternion::identity(),
+        )
+    }
+
     #[test]
     fn gjk_agrees_with_exact_sphere_and_axis_aligned_box_tests() {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
@@ -320,49 +331,23 @@ mod tests {
         for _ in 0..5000 {
             let p: Vec<f64> = (0..6).map(|_| rng.random_range(-0.3..0.3)).collect();
             let (ra, rb) = (rng.random_range(0.02..0.2), rng.random_range(0.02..0.2));
-            let a = at(
-                Shape::Sphere { radius_m: ra },
-                p[0],
-                p[1],
-                p[2],
-                UnitQuaternion::identity(),
-            );
-            let b = at(
-                Shape::Sphere { radius_m: rb },
-                p[3],
-                p[4],
-                p[5],
-                UnitQuaternion::identity(),
-            );
+            let a = unrotated(Shape::Sphere { radius_m: ra }, &p[0..3]);
+            let b = unrotated(Shape::Sphere { radius_m: rb }, &p[3..6]);
             let distance =
                 ((p[0] - p[3]).powi(2) + (p[1] - p[4]).powi(2) + (p[2] - p[5]).powi(2)).sqrt();
             if (distance - ra - rb).abs() > 1e-6 && intersects(&a, &b) != (distance < ra + rb) {
                 disagreements += 1;
             }
-            let ha = [
-                rng.random_range(0.02..0.2),
-                rng.random_range(0.02..0.2),
-                rng.random_range(0.02..0.2),
-            ];
-            let hb = [
-                rng.random_range(0.02..0.2),
-                rng.random_range(0.02..0.2),
-                rng.random_range(0.02..0.2),
-            ];
-            let a = at(
-                Shape::Box { half_extents_m: ha },
-                p[0],
-                p[1],
-                p[2],
-                UnitQuaternion::identity(),
-            );
-            let b = at(
-                Shape::Box { half_extents_m: hb },
-                p[3],
-                p[4],
-                p[5],
-                UnitQuaternion::identity(),
-            );
+            let mut half_extents = || {
+                [
+                    rng.random_range(0.02..0.2),
+                    rng.random_range(0.02..0.2),
+                    rng.random_range(0.02..0.2),
+                ]
+            };
+            let (ha, hb) = (half_extents(), half_extents());
+            let a = unrotated(Shape::Box { half_extents_m: ha }, &p[0..3]);
+            let b = unrotated(Shape::Box { half_extents_m: hb }, &p[3..6]);
             let gaps: Vec<f64> = (0..3)
                 .map(|k| (p[k] - p[k + 3]).abs() - ha[k] - hb[k])
                 .collect();
@@ -379,52 +364,17 @@ mod tests {
         // A cylinder lying along x (rotated about y) reaches x = ±0.2; a sphere at x = 0.25
         // of radius 0.04 misses it, of radius 0.06 touches its end face.
         let lying = UnitQuaternion::from_euler_angles(0.0, std::f64::consts::FRAC_PI_2, 0.0);
-        let cylinder = at(
-            Shape::Cylinder {
-                radius_m: 0.05,
-                length_m: 0.4,
-            },
-            0.0,
-            0.0,
-            0.0,
-            lying,
-        );
-        let small = at(
-            Shape::Sphere { radius_m: 0.04 },
-            0.25,
-            0.0,
-            0.0,
-            UnitQuaternion::identity(),
-        );
-        let large = at(
-            Shape::Sphere { radius_m: 0.06 },
-            0.25,
-            0.0,
-            0.0,
-            UnitQuaternion::identity(),
-        );
+        let (radius_m, length_m) = (0.05, 0.4);
+        let cylinder = at(Shape::Cylinder { radius_m, length_m }, 0.0, 0.0, 0.0, lying);
+        let small = unrotated(Shape::Sphere { radius_m: 0.04 }, &[0.25, 0.0, 0.0]);
+        let large = unrotated(Shape::Sphere { radius_m: 0.06 }, &[0.25, 0.0, 0.0]);
         assert!(!intersects(&cylinder, &small));
         assert!(intersects(&cylinder, &large));
         // Beside the flat end's rim: the cylinder's corner is at (0.2, 0.05); a sphere at
         // (0.23, 0.08) of radius 0.04 reaches 0.0424 from it — just overlapping the corner.
-        let corner = at(
-            Shape::Sphere { radius_m: 0.045 },
-            0.23,
-            0.08,
-            0.0,
-            UnitQuaternion::identity(),
-        );
+        let corner = unrotated(Shape::Sphere { radius_m: 0.045 }, &[0.23, 0.08, 0.0]);
         assert!(intersects(&cylinder, &corner));
-        let capsule = at(
-            Shape::Capsule {
-                radius_m: 0.05,
-                length_m: 0.4,
-            },
-            0.0,
-            0.0,
-            0.0,
-            lying,
-        );
+        let capsule = at(Shape::Capsule { radius_m, length_m }, 0.0, 0.0, 0.0, lying);
         // The capsule's cap reaches x = 0.25, so the 0.04 sphere at 0.25 now overlaps.
         assert!(intersects(&capsule, &small));
         assert!((cylinder.min_z_m() + 0.05).abs() < 1e-12);

@@ -265,53 +265,12 @@ impl<'a> IkSolver<'a> {
             for ((z, rest), value) in self.pull.iter_mut().zip(&self.rest).zip(&q) {
                 *z = gain * (rest - value);
             }
-            if !dls_step(
-                &self.jacobian,
-                &error,
-                lambda,
-                &self.pull,
-                &mut self.step,
-                &mut self.scratch,
-            ) {
+            if !self.limited_step(&q, &error, lambda) {
                 mu *= 10.0;
                 if mu > MU_MAX {
                     break;
                 }
                 continue;
-            }
-            // Active set: a joint at a limit that the step pushes further out is locked (its
-            // column and pull removed) and the step recomputed, so the other joints take over
-            // instead of the clamp silently eating the motion.
-            let mut any_locked = false;
-            for (index, limits) in chain.limits.iter().enumerate() {
-                let (value, delta) = (q[index], self.step[index]);
-                let locked = (value <= limits.lower && delta < 0.0)
-                    || (value >= limits.upper && delta > 0.0);
-                self.locked[index] = locked;
-                any_locked |= locked;
-            }
-            if any_locked {
-                self.jacobian_locked.copy_from(&self.jacobian);
-                for (index, &locked) in self.locked.iter().enumerate() {
-                    if locked {
-                        self.jacobian_locked.column_mut(index).fill(0.0);
-                        self.pull[index] = 0.0;
-                    }
-                }
-                if !dls_step(
-                    &self.jacobian_locked,
-                    &error,
-                    lambda,
-                    &self.pull,
-                    &mut self.step,
-                    &mut self.scratch,
-                ) {
-                    mu *= 10.0;
-                    if mu > MU_MAX {
-                        break;
-                    }
-                    continue;
-                }
             }
             for ((trial, value), delta) in self.q_trial.iter_mut().zip(&q).zip(&self.step) {
                 *trial = value + delta;
@@ -335,6 +294,49 @@ impl<'a> IkSolver<'a> {
             }
         }
         (q, cost, used)
+    }
+
+    /// The damped step from `q` into `self.step`, respecting the limits; false when the
+    /// damped system is not positive definite. Active set: a joint at a limit that the step
+    /// pushes further out is locked (its column and pull removed) and the step recomputed, so
+    /// the other joints take over instead of the clamp silently eating the motion.
+    fn limited_step(&mut self, q: &[f64], error: &Vector6<f64>, lambda: f64) -> bool {
+        if !dls_step(
+            &self.jacobian,
+            error,
+            lambda,
+            &self.pull,
+            &mut self.step,
+            &mut self.scratch,
+        ) {
+            return false;
+        }
+        let mut any_locked = false;
+        for (index, limits) in self.chain.limits.iter().enumerate() {
+            let (value, delta) = (q[index], self.step[index]);
+            let locked =
+                (value <= limits.lower && delta < 0.0) || (value >= limits.upper && delta > 0.0);
+            self.locked[index] = locked;
+            any_locked |= locked;
+        }
+        if !any_locked {
+            return true;
+        }
+        self.jacobian_locked.copy_from(&self.jacobian);
+        for (index, &locked) in self.locked.iter().enumerate() {
+            if locked {
+                self.jacobian_locked.column_mut(index).fill(0.0);
+                self.pull[index] = 0.0;
+            }
+        }
+        dls_step(
+            &self.jacobian_locked,
+            error,
+            lambda,
+            &self.pull,
+            &mut self.step,
+            &mut self.scratch,
+        )
     }
 }
 

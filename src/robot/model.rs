@@ -66,31 +66,7 @@ impl Robot {
     /// Validates an already-parsed urdf-rs model.
     pub fn from_urdf_model(urdf: &urdf_rs::Robot) -> Result<Robot, RobotError> {
         let mut notes = Vec::new();
-        for (kind, names) in [
-            (
-                "link",
-                urdf.links
-                    .iter()
-                    .map(|l| l.name.as_str())
-                    .collect::<Vec<_>>(),
-            ),
-            (
-                "joint",
-                urdf.joints
-                    .iter()
-                    .map(|j| j.name.as_str())
-                    .collect::<Vec<_>>(),
-            ),
-        ] {
-            let mut sorted = names.clone();
-            sorted.sort_unstable();
-            if let Some(pair) = sorted.windows(2).find(|w| w[0] == w[1]) {
-                return Err(RobotError::DuplicateName {
-                    kind: kind.to_string(),
-                    name: pair[0].to_string(),
-                });
-            }
-        }
+        check_unique_names(urdf)?;
         let link_index: BTreeMap<&str, usize> = urdf
             .links
             .iter()
@@ -109,128 +85,13 @@ impl Robot {
                     .collect(),
             })
             .collect();
-
-        let find = |joint: &str, name: &str| {
-            link_index
-                .get(name)
-                .copied()
-                .ok_or_else(|| RobotError::UnknownJointLink {
-                    joint: joint.to_string(),
-                    link: name.to_string(),
-                })
-        };
-        // Parent joint of every link, refusing links with two parents.
-        let mut parent_of: Vec<Vec<usize>> = vec![Vec::new(); links.len()];
-        for (j, joint) in urdf.joints.iter().enumerate() {
-            find(&joint.name, &joint.parent.link)?;
-            let child = find(&joint.name, &joint.child.link)?;
-            parent_of[child].push(j);
-        }
-        for (link, parents) in parent_of.iter().enumerate() {
-            if parents.len() > 1 {
-                return Err(RobotError::MultipleParents {
-                    link: links[link].name.clone(),
-                    joints: parents
-                        .iter()
-                        .map(|&j| urdf.joints[j].name.clone())
-                        .collect(),
-                });
-            }
-        }
-        let roots: Vec<usize> = (0..links.len())
-            .filter(|&l| parent_of[l].is_empty())
-            .collect();
-        if roots.len() != 1 {
-            return Err(RobotError::RootCount {
-                roots: roots.iter().map(|&l| links[l].name.clone()).collect(),
-            });
-        }
-        let root_link = roots[0];
-
-        // Topological order: breadth-first from the root, siblings in URDF order. Links never
-        // reached lie on a cycle (each has one parent, none reaches the root).
-        let mut children: Vec<Vec<usize>> = vec![Vec::new(); links.len()];
-        for (j, joint) in urdf.joints.iter().enumerate() {
-            children[link_index[joint.parent.link.as_str()]].push(j);
-        }
-        let mut order: Vec<usize> = Vec::with_capacity(urdf.joints.len());
-        let mut frontier = vec![root_link];
-        while !frontier.is_empty() {
-            let mut next = Vec::new();
-            for &link in &frontier {
-                for &j in &children[link] {
-                    order.push(j);
-                    next.push(link_index[urdf.joints[j].child.link.as_str()]);
-                }
-            }
-            frontier = next;
-        }
-        if order.len() != urdf.joints.len() {
-            let reached: Vec<bool> = {
-                let mut r = vec![false; links.len()];
-                r[root_link] = true;
-                for &j in &order {
-                    r[link_index[urdf.joints[j].child.link.as_str()]] = true;
-                }
-                r
-            };
-            let stray = (0..links.len()).find(|&l| !reached[l]).unwrap_or(root_link);
-            return Err(RobotError::Cycle {
-                link: links[stray].name.clone(),
-            });
-        }
-        let new_index: BTreeMap<usize, usize> = order
-            .iter()
-            .enumerate()
-            .map(|(new, &old)| (old, new))
-            .collect();
-
+        let root_link = find_root(urdf, &link_index, &links)?;
+        let order = topological_order(urdf, &link_index, &links, root_link)?;
         let mut joints = Vec::with_capacity(order.len());
         for &j in &order {
             joints.push(convert_joint(&urdf.joints[j], &link_index)?);
         }
-        // Mimics refer to joints by name; resolve to the new (topological) indices.
-        let joint_index: BTreeMap<&str, usize> = urdf
-            .joints
-            .iter()
-            .enumerate()
-            .map(|(j, joint)| (joint.name.as_str(), j))
-            .collect();
-        for (position, &j) in order.iter().enumerate() {
-            let source = &urdf.joints[j];
-            if let Some(mimic) = &source.mimic {
-                let invalid = |detail: &str| RobotError::InvalidMimic {
-                    joint: source.name.clone(),
-                    master: mimic.joint.clone(),
-                    detail: detail.to_string(),
-                };
-                let master_old = *joint_index
-                    .get(mimic.joint.as_str())
-                    .ok_or_else(|| invalid("no joint has that name"))?;
-                let master_source = &urdf.joints[master_old];
-                if master_source.mimic.is_some() {
-                    return Err(invalid("the master is itself a mimic joint"));
-                }
-                if matches!(master_source.joint_type, urdf_rs::JointType::Fixed) {
-                    return Err(invalid("the master is a fixed joint"));
-                }
-                if master_old == j {
-                    return Err(invalid("a joint cannot mimic itself"));
-                }
-                let multiplier = mimic.multiplier.unwrap_or(1.0);
-                let offset = mimic.offset.unwrap_or(0.0);
-                if !multiplier.is_finite() || !offset.is_finite() {
-                    return Err(invalid("multiplier and offset must be finite"));
-                }
-                if joints[position].kind.is_movable() {
-                    joints[position].mimic = Some(Mimic {
-                        master: new_index[&master_old],
-                        multiplier,
-                        offset,
-                    });
-                }
-            }
-        }
+        resolve_mimics(urdf, &order, &mut joints)?;
         let mut parent_joint = vec![None; links.len()];
         for (j, joint) in joints.iter().enumerate() {
             parent_joint[joint.child_link] = Some(j);
@@ -334,6 +195,179 @@ impl Robot {
         }
         Ok(poses)
     }
+}
+
+/// Refuses two links or two joints with one name.
+fn check_unique_names(urdf: &urdf_rs::Robot) -> Result<(), RobotError> {
+    for (kind, names) in [
+        (
+            "link",
+            urdf.links
+                .iter()
+                .map(|l| l.name.as_str())
+                .collect::<Vec<_>>(),
+        ),
+        (
+            "joint",
+            urdf.joints
+                .iter()
+                .map(|j| j.name.as_str())
+                .collect::<Vec<_>>(),
+        ),
+    ] {
+        let mut sorted = names.clone();
+        sorted.sort_unstable();
+        if let Some(pair) = sorted.windows(2).find(|w| w[0] == w[1]) {
+            return Err(RobotError::DuplicateName {
+                kind: kind.to_string(),
+                name: pair[0].to_string(),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The root link: joints must name existing links, no link may have two parents, and
+/// exactly one link may have none.
+fn find_root(
+    urdf: &urdf_rs::Robot,
+    link_index: &BTreeMap<&str, usize>,
+    links: &[Link],
+) -> Result<usize, RobotError> {
+    let find = |joint: &str, name: &str| {
+        link_index
+            .get(name)
+            .copied()
+            .ok_or_else(|| RobotError::UnknownJointLink {
+                joint: joint.to_string(),
+                link: name.to_string(),
+            })
+    };
+    // Parent joint of every link, refusing links with two parents.
+    let mut parent_of: Vec<Vec<usize>> = vec![Vec::new(); links.len()];
+    for (j, joint) in urdf.joints.iter().enumerate() {
+        find(&joint.name, &joint.parent.link)?;
+        let child = find(&joint.name, &joint.child.link)?;
+        parent_of[child].push(j);
+    }
+    for (link, parents) in parent_of.iter().enumerate() {
+        if parents.len() > 1 {
+            return Err(RobotError::MultipleParents {
+                link: links[link].name.clone(),
+                joints: parents
+                    .iter()
+                    .map(|&j| urdf.joints[j].name.clone())
+                    .collect(),
+            });
+        }
+    }
+    let roots: Vec<usize> = (0..links.len())
+        .filter(|&l| parent_of[l].is_empty())
+        .collect();
+    if roots.len() != 1 {
+        return Err(RobotError::RootCount {
+            roots: roots.iter().map(|&l| links[l].name.clone()).collect(),
+        });
+    }
+    Ok(roots[0])
+}
+
+/// The joints (URDF indices) in topological order: breadth-first from the root, siblings in
+/// URDF order. Links never reached lie on a cycle (each has one parent, none reaches the
+/// root).
+fn topological_order(
+    urdf: &urdf_rs::Robot,
+    link_index: &BTreeMap<&str, usize>,
+    links: &[Link],
+    root_link: usize,
+) -> Result<Vec<usize>, RobotError> {
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); links.len()];
+    for (j, joint) in urdf.joints.iter().enumerate() {
+        children[link_index[joint.parent.link.as_str()]].push(j);
+    }
+    let mut order: Vec<usize> = Vec::with_capacity(urdf.joints.len());
+    let mut frontier = vec![root_link];
+    while !frontier.is_empty() {
+        let mut next = Vec::new();
+        for &link in &frontier {
+            for &j in &children[link] {
+                order.push(j);
+                next.push(link_index[urdf.joints[j].child.link.as_str()]);
+            }
+        }
+        frontier = next;
+    }
+    if order.len() != urdf.joints.len() {
+        let reached: Vec<bool> = {
+            let mut r = vec![false; links.len()];
+            r[root_link] = true;
+            for &j in &order {
+                r[link_index[urdf.joints[j].child.link.as_str()]] = true;
+            }
+            r
+        };
+        let stray = (0..links.len()).find(|&l| !reached[l]).unwrap_or(root_link);
+        return Err(RobotError::Cycle {
+            link: links[stray].name.clone(),
+        });
+    }
+    Ok(order)
+}
+
+/// Mimics refer to joints by name; checks each and resolves its master to the new
+/// (topological) index. `joints[position]` is URDF joint `order[position]`.
+fn resolve_mimics(
+    urdf: &urdf_rs::Robot,
+    order: &[usize],
+    joints: &mut [Joint],
+) -> Result<(), RobotError> {
+    let new_index: BTreeMap<usize, usize> = order
+        .iter()
+        .enumerate()
+        .map(|(new, &old)| (old, new))
+        .collect();
+    let joint_index: BTreeMap<&str, usize> = urdf
+        .joints
+        .iter()
+        .enumerate()
+        .map(|(j, joint)| (joint.name.as_str(), j))
+        .collect();
+    for (position, &j) in order.iter().enumerate() {
+        let source = &urdf.joints[j];
+        if let Some(mimic) = &source.mimic {
+            let invalid = |detail: &str| RobotError::InvalidMimic {
+                joint: source.name.clone(),
+                master: mimic.joint.clone(),
+                detail: detail.to_string(),
+            };
+            let master_old = *joint_index
+                .get(mimic.joint.as_str())
+                .ok_or_else(|| invalid("no joint has that name"))?;
+            let master_source = &urdf.joints[master_old];
+            if master_source.mimic.is_some() {
+                return Err(invalid("the master is itself a mimic joint"));
+            }
+            if matches!(master_source.joint_type, urdf_rs::JointType::Fixed) {
+                return Err(invalid("the master is a fixed joint"));
+            }
+            if master_old == j {
+                return Err(invalid("a joint cannot mimic itself"));
+            }
+            let multiplier = mimic.multiplier.unwrap_or(1.0);
+            let offset = mimic.offset.unwrap_or(0.0);
+            if !multiplier.is_finite() || !offset.is_finite() {
+                return Err(invalid("multiplier and offset must be finite"));
+            }
+            if joints[position].kind.is_movable() {
+                joints[position].mimic = Some(Mimic {
+                    master: new_index[&master_old],
+                    multiplier,
+                    offset,
+                });
+            }
+        }
+    }
+    Ok(())
 }
 
 fn convert_joint(
