@@ -310,6 +310,13 @@ pub fn top_down_rotation(yaw_rad: f64) -> UnitQuaternion<f64> {
         * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
 }
 
+/// The yaw of a frame's x axis about base z: the closing-axis yaw of a top-down grasp, the
+/// heading of an object.
+pub fn yaw_of(pose: &Isometry3<f64>) -> f64 {
+    let x = pose.rotation * Vector3::x();
+    x.y.atan2(x.x)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

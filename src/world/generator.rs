@@ -223,6 +223,164 @@ pub fn follow_path(arm: &dyn ArmKinematics, path: &[Isometry3<f64>]) -> (Vec<Vec
     (joints, failures)
 }
 
+/// Temporal distortion: the source time (in frames) each output frame shows, a smooth
+/// monotone warp followed by drops (skip ahead) and repeats (freeze).
+fn shown_source_times(n: usize, params: &GeneratorParams, rng: &mut ChaCha8Rng) -> Vec<f64> {
+    let cycles = rng.random_range(1.0..=2.0);
+    let phase = rng.random_range(0.0..std::f64::consts::TAU);
+    let amplitude = params.warp_amplitude_frames;
+    let last = (n - 1) as f64;
+    let mut shown = Vec::with_capacity(n);
+    for i in 0..n {
+        let x = i as f64;
+        let warped = x + amplitude
+            * ((std::f64::consts::TAU * cycles * x / last + phase).sin() - phase.sin());
+        shown.push(warped.clamp(0.0, last));
+    }
+    for i in 1..n {
+        let draw: f64 = rng.random();
+        if draw < params.drop_probability {
+            shown[i] = (shown[i] + 1.0).min(last);
+        } else if draw < params.drop_probability + params.repeat_probability {
+            shown[i] = shown[i - 1];
+        }
+    }
+    shown
+}
+
+/// Amplitude (m), frequency (Hz) and phase of one sinusoid of the robot offset.
+type OffsetTerm = (f64, f64, f64);
+
+/// Spatial error: two sinusoids per axis, each of variance σ²/2.
+fn draw_offset_terms(
+    params: &GeneratorParams,
+    unit: &Normal<f64>,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Vec<OffsetTerm>> {
+    let mut offset_terms = Vec::new();
+    for _ in 0..3 {
+        let mut axis = Vec::new();
+        for _ in 0..2 {
+            axis.push((
+                unit.sample(rng) * params.offset_std_m,
+                rng.random_range(0.3..=1.2),
+                rng.random_range(0.0..std::f64::consts::TAU),
+            ));
+        }
+        offset_terms.push(axis);
+    }
+    offset_terms
+}
+
+/// The robot offset at `seconds`, base frame.
+fn offset_at(offset_terms: &[Vec<OffsetTerm>], seconds: f64) -> Vector3<f64> {
+    Vector3::from_fn(|axis, _| {
+        offset_terms[axis]
+            .iter()
+            .map(|(a, hz, phase)| a * (std::f64::consts::TAU * hz * seconds + phase).sin())
+            .sum::<f64>()
+    })
+}
+
+/// Appearance shift, per video: colour gain and offset, light direction jitter.
+fn draw_style(params: &GeneratorParams, unit: &Normal<f64>, rng: &mut ChaCha8Rng) -> RenderStyle {
+    let mut style = RenderStyle::default();
+    for k in 0..3 {
+        style.colour_gain[k] = (1.0 + unit.sample(rng) * params.colour_gain_std).max(0.0);
+        style.colour_bias[k] = unit.sample(rng) * params.colour_bias_std;
+        style.light_direction[k] += unit.sample(rng) * params.light_jitter_std;
+    }
+    style
+}
+
+/// What one video's degradations drew.
+struct Degradation {
+    shown: Vec<f64>,
+    offset_terms: Vec<Vec<OffsetTerm>>,
+    gripper_shift: i64,
+    style: RenderStyle,
+}
+
+/// The rendered frames with the TCP position and gripper width each shows.
+struct RenderedVideo {
+    frames: Vec<RgbImage>,
+    shown_tcp_m: Vec<[f64; 3]>,
+    shown_gripper_width_m: Vec<f64>,
+}
+
+/// Renders the robot at the warped, offset joints with the shifted gripper, then adds the
+/// per-pixel noise and the blur.
+#[allow(clippy::too_many_arguments)]
+fn render_video(
+    arm: &dyn ArmKinematics,
+    camera: &Camera,
+    demo: &HumanDemo,
+    params: &GeneratorParams,
+    joints: &[Vec<f64>],
+    degradation: &Degradation,
+    rng: &mut ChaCha8Rng,
+    renderer: &mut Renderer,
+) -> RenderedVideo {
+    let n = params.frames;
+    let small = camera_at_resolution(camera, params.image_width, params.image_height);
+    let lerp_joints = |t: f64| -> Vec<f64> {
+        let i = t.floor() as usize;
+        let j = (i + 1).min(n - 1);
+        let f = t - i as f64;
+        joints[i]
+            .iter()
+            .zip(&joints[j])
+            .map(|(a, b)| a + (b - a) * f)
+            .collect()
+    };
+    let mut frames = Vec::with_capacity(n);
+    let mut shown_tcp_m = Vec::with_capacity(n);
+    let mut shown_gripper_width_m = Vec::with_capacity(n);
+    let mut primitives = Vec::new();
+    let mut visuals = Vec::new();
+    let noise = Normal::new(0.0, params.texture_noise_std.max(0.0)).expect("finite σ");
+    for (i, &t) in degradation.shown.iter().enumerate() {
+        let q = lerp_joints(t);
+        let content = t.round() as usize;
+        let gripper_index =
+            (content as i64 - degradation.gripper_shift).clamp(0, n as i64 - 1) as usize;
+        let width = if demo.held[gripper_index] {
+            demo.contact_width_m
+        } else {
+            demo.true_aperture_m[gripper_index].min(MAX_GRIPPER_WIDTH_M)
+        };
+        let offset_pose =
+            translation_offset(offset_at(&degradation.offset_terms, i as f64 / demo.fps));
+        primitives.clear();
+        primitives.push(table_primitive());
+        task_primitives(
+            demo.task,
+            &demo.object_pose[content],
+            &demo.initial.target_pose,
+            &mut primitives,
+        );
+        robot_primitives(arm, &q, width, &offset_pose, &mut visuals, &mut primitives);
+        let mut image = renderer.render(&small, &primitives, &degradation.style);
+        if params.texture_noise_std > 0.0 {
+            for value in image.data.iter_mut() {
+                *value = (*value as f64 + noise.sample(rng))
+                    .round()
+                    .clamp(0.0, 255.0) as u8;
+            }
+        }
+        frames.push(box_blur(&image, params.blur_radius_px));
+        let tcp = offset_pose * arm.frames(&q).tcp;
+        let p = tcp.translation.vector;
+        shown_tcp_m.push([p.x, p.y, p.z]);
+        shown_gripper_width_m.push(width);
+    }
+    RenderedVideo {
+        frames,
+        shown_tcp_m,
+        shown_gripper_width_m,
+    }
+}
+
 /// Generates the robot video of one human demo.
 pub fn generate(
     arm: &dyn ArmKinematics,
@@ -249,114 +407,35 @@ pub fn generate(
     let mut rng = ChaCha8Rng::seed_from_u64(split_mix64(params.seed ^ id_hash));
     let unit = Normal::new(0.0, 1.0).expect("unit normal");
     let (joints, ik_failures) = follow_path(arm, &demo.true_pinch_pose);
-    // Temporal: smooth warp, then drops (skip ahead) and repeats (freeze).
-    let cycles = rng.random_range(1.0..=2.0);
-    let phase = rng.random_range(0.0..std::f64::consts::TAU);
-    let amplitude = params.warp_amplitude_frames;
-    let last = (n - 1) as f64;
-    let mut shown = Vec::with_capacity(n);
-    for i in 0..n {
-        let x = i as f64;
-        let warped = x + amplitude
-            * ((std::f64::consts::TAU * cycles * x / last + phase).sin() - phase.sin());
-        shown.push(warped.clamp(0.0, last));
-    }
-    for i in 1..n {
-        let draw: f64 = rng.random();
-        if draw < params.drop_probability {
-            shown[i] = (shown[i] + 1.0).min(last);
-        } else if draw < params.drop_probability + params.repeat_probability {
-            shown[i] = shown[i - 1];
-        }
-    }
-    // Spatial: smooth offset from two sinusoids per axis, each of variance σ²/2.
-    let mut offset_terms = Vec::new();
-    for _ in 0..3 {
-        let mut axis = Vec::new();
-        for _ in 0..2 {
-            axis.push((
-                unit.sample(&mut rng) * params.offset_std_m,
-                rng.random_range(0.3..=1.2),
-                rng.random_range(0.0..std::f64::consts::TAU),
-            ));
-        }
-        offset_terms.push(axis);
-    }
+    let shown = shown_source_times(n, params, &mut rng);
+    let offset_terms = draw_offset_terms(params, &unit, &mut rng);
     let gripper_shift = (unit.sample(&mut rng) * params.gripper_shift_std_frames).round() as i64;
-    // Appearance, per video.
-    let base = RenderStyle::default();
-    let mut style = base.clone();
-    for k in 0..3 {
-        style.colour_gain[k] = (1.0 + unit.sample(&mut rng) * params.colour_gain_std).max(0.0);
-        style.colour_bias[k] = unit.sample(&mut rng) * params.colour_bias_std;
-        style.light_direction[k] += unit.sample(&mut rng) * params.light_jitter_std;
-    }
-    let small = camera_at_resolution(camera, params.image_width, params.image_height);
-    let lerp_joints = |t: f64| -> Vec<f64> {
-        let i = t.floor() as usize;
-        let j = (i + 1).min(n - 1);
-        let f = t - i as f64;
-        joints[i]
-            .iter()
-            .zip(&joints[j])
-            .map(|(a, b)| a + (b - a) * f)
-            .collect()
+    let style = draw_style(params, &unit, &mut rng);
+    let degradation = Degradation {
+        shown,
+        offset_terms,
+        gripper_shift,
+        style,
     };
-    let mut frames = Vec::with_capacity(n);
-    let mut shown_tcp_m = Vec::with_capacity(n);
-    let mut shown_gripper_width_m = Vec::with_capacity(n);
-    let mut primitives = Vec::new();
-    let mut visuals = Vec::new();
-    let noise = Normal::new(0.0, params.texture_noise_std.max(0.0)).expect("finite σ");
-    for (i, &t) in shown.iter().enumerate() {
-        let q = lerp_joints(t);
-        let content = t.round() as usize;
-        let gripper_index = (content as i64 - gripper_shift).clamp(0, n as i64 - 1) as usize;
-        let width = if demo.held[gripper_index] {
-            demo.contact_width_m
-        } else {
-            demo.true_aperture_m[gripper_index].min(MAX_GRIPPER_WIDTH_M)
-        };
-        let seconds = i as f64 / demo.fps;
-        let offset = Vector3::from_fn(|axis, _| {
-            offset_terms[axis]
-                .iter()
-                .map(|(a, hz, phase)| a * (std::f64::consts::TAU * hz * seconds + phase).sin())
-                .sum::<f64>()
-        });
-        let offset_pose = translation_offset(offset);
-        primitives.clear();
-        primitives.push(table_primitive());
-        task_primitives(
-            demo.task,
-            &demo.object_pose[content],
-            &demo.initial.target_pose,
-            &mut primitives,
-        );
-        robot_primitives(arm, &q, width, &offset_pose, &mut visuals, &mut primitives);
-        let mut image = renderer.render(&small, &primitives, &style);
-        if params.texture_noise_std > 0.0 {
-            for value in image.data.iter_mut() {
-                *value = (*value as f64 + noise.sample(&mut rng))
-                    .round()
-                    .clamp(0.0, 255.0) as u8;
-            }
-        }
-        frames.push(box_blur(&image, params.blur_radius_px));
-        let tcp = offset_pose * arm.frames(&q).tcp;
-        let p = tcp.translation.vector;
-        shown_tcp_m.push([p.x, p.y, p.z]);
-        shown_gripper_width_m.push(width);
-    }
+    let video = render_video(
+        arm,
+        camera,
+        demo,
+        params,
+        &joints,
+        &degradation,
+        &mut rng,
+        renderer,
+    );
     Ok(GeneratedVideo {
         demo_id: demo.demo_id.clone(),
         instruction: demo.instruction.clone(),
         fps: demo.fps,
-        frames,
+        frames: video.frames,
         source_frame_index: (0..n).collect(),
-        shown_source_time: shown,
-        shown_tcp_m,
-        shown_gripper_width_m,
+        shown_source_time: degradation.shown,
+        shown_tcp_m: video.shown_tcp_m,
+        shown_gripper_width_m: video.shown_gripper_width_m,
         ik_failures,
         gripper_shift_frames: gripper_shift,
     })
@@ -370,15 +449,23 @@ mod tests {
     use crate::world::task::Task;
     use crate::world::urdf_arm::UrdfArm;
 
-    #[test]
-    fn ideal_generator_puts_the_robot_on_the_human_path_and_defaults_keep_it_close() {
-        let arm = UrdfArm::fr3().unwrap();
-        let camera = default_camera().unwrap();
-        let mut renderer = Renderer::new();
+    /// The FR3, the default camera, a renderer and demo parameters without source frames.
+    fn setup() -> (UrdfArm, Camera, Renderer, HumanDemoParams) {
         let demo_params = HumanDemoParams {
             render_frames: false,
             ..HumanDemoParams::default()
         };
+        (
+            UrdfArm::fr3().unwrap(),
+            default_camera().unwrap(),
+            Renderer::new(),
+            demo_params,
+        )
+    }
+
+    #[test]
+    fn ideal_generator_puts_the_robot_on_the_human_path_and_defaults_keep_it_close() {
+        let (arm, camera, mut renderer, demo_params) = setup();
         for task in Task::ALL {
             let demo = human_demo(&arm, &camera, task, 0, &demo_params, &mut renderer).unwrap();
             let defaults = GeneratorParams::default();
@@ -416,13 +503,7 @@ mod tests {
 
     #[test]
     fn the_robot_can_follow_nearly_every_human_path() {
-        let arm = UrdfArm::fr3().unwrap();
-        let camera = default_camera().unwrap();
-        let mut renderer = Renderer::new();
-        let demo_params = HumanDemoParams {
-            render_frames: false,
-            ..HumanDemoParams::default()
-        };
+        let (arm, camera, mut renderer, demo_params) = setup();
         for task in Task::ALL {
             let mut failed_frames = 0;
             for index in 0..20 {

@@ -9,7 +9,7 @@
 //! 16 fps ≈ 5 s, the generator's clip). The object follows the pinch while held and settles
 //! by the same rules as in the tabletop. Base frame unless said otherwise; metres.
 
-use super::arm::{ArmKinematics, top_down_rotation};
+use super::arm::{ArmKinematics, top_down_rotation, yaw_of};
 use super::error::{WorldError, check_range};
 use super::evaluate::{split_mix64, trial_seed};
 use super::hamer_noise::{HamerNoiseParams, estimate_track};
@@ -120,38 +120,36 @@ fn check_params(params: &HumanDemoParams) -> Result<(), WorldError> {
     params.noise.validate()
 }
 
-/// Generates demo `index` of `task`.
-pub fn human_demo(
-    arm: &dyn ArmKinematics,
-    camera: &Camera,
+/// The plan's waypoints in the base frame, with the pinch frames and apertures they need.
+struct HandPlan {
+    start: Vector3<f64>,
+    start_rotation: UnitQuaternion<f64>,
+    pre_grasp: Vector3<f64>,
+    grasp: Vector3<f64>,
+    grasp_rotation: UnitQuaternion<f64>,
+    lift: Vector3<f64>,
+    above_target: Vector3<f64>,
+    place: Vector3<f64>,
+    end: Vector3<f64>,
+    end_rotation: UnitQuaternion<f64>,
+    /// Contact width of the pinch on the object, the open and the resting aperture.
+    contact_m: f64,
+    open_m: f64,
+    rest_aperture_m: f64,
+}
+
+/// Pinch yaw and tilt: the closing axis across the object's narrow side (as for the
+/// gripper) near a preferred yaw, the approach axis tilted 15–35° toward the robot base.
+fn grasp_orientation(
+    initial: &InitialState,
     task: Task,
-    index: usize,
-    params: &HumanDemoParams,
-    renderer: &mut Renderer,
-) -> Result<HumanDemo, WorldError> {
-    check_params(params)?;
-    let seed = trial_seed(params.seed ^ HUMAN_SEED_SALT, task, index);
-    let initial =
-        params
-            .scene
-            .sample(task, arm.rest_posture_rad(), arm.joint_limits_rad(), seed)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(split_mix64(seed));
+    rng: &mut ChaCha8Rng,
+) -> (f64, f64, f64, UnitQuaternion<f64>) {
     let object = task.object();
-    let target = task.target();
     let object_position = initial.object_pose.translation.vector;
-    let target_position = initial.target_pose.translation.vector;
-    // Pinch yaw: closing axis across the object's narrow side (as for the gripper).
-    let object_yaw = {
-        let x = initial.object_pose.rotation * Vector3::x();
-        x.y.atan2(x.x)
-    };
-    let symmetry = if object.yaw_symmetry_rad > 0.0 {
-        object.yaw_symmetry_rad
-    } else {
-        std::f64::consts::FRAC_PI_2
-    };
+    let object_yaw = yaw_of(&initial.object_pose);
     let yaw_preference = rng.random_range(-0.3..=0.3);
-    let grasp_yaw = object_yaw + ((yaw_preference - object_yaw) / symmetry).round() * symmetry;
+    let grasp_yaw = object.grasp_yaw_near(object_yaw, yaw_preference);
     let mut tilt: f64 = rng.random_range(0.26..=0.61);
     // Lean the approach axis inward (toward the robot base): the wrist, and a robot's flange
     // following it, then sit farther out and higher, which the arm reaches more easily near
@@ -167,6 +165,17 @@ pub fn human_demo(
     }
     let grasp_rotation =
         top_down_rotation(grasp_yaw) * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -tilt);
+    (object_yaw, grasp_yaw, tilt, grasp_rotation)
+}
+
+/// Draws the demo's waypoints: start off to the side, pre-grasp, grasp, lift, above the
+/// target, place and the retreat.
+fn plan_hand(initial: &InitialState, task: Task, rng: &mut ChaCha8Rng) -> HandPlan {
+    let object = task.object();
+    let target = task.target();
+    let object_position = initial.object_pose.translation.vector;
+    let target_position = initial.target_pose.translation.vector;
+    let (object_yaw, grasp_yaw, tilt, grasp_rotation) = grasp_orientation(initial, task, rng);
     let start = Vector3::new(
         rng.random_range(0.3..=0.45),
         rng.random_range(-0.48..=-0.36),
@@ -188,9 +197,9 @@ pub fn human_demo(
         .unwrap_or_else(nalgebra::Vector2::x);
     let pre_grasp =
         grasp - Vector3::new(approach.x, approach.y, 0.0) * 0.05 + Vector3::new(0.0, 0.0, 0.05);
-    let contact = object.width_along_m(grasp_yaw - std::f64::consts::FRAC_PI_2 - object_yaw);
-    let open = rng.random_range(0.085..=0.1);
-    let rest_aperture = rng.random_range(0.03..=0.05);
+    let contact_m = object.width_along_m(grasp_yaw - std::f64::consts::FRAC_PI_2 - object_yaw);
+    let open_m = rng.random_range(0.085..=0.1);
+    let rest_aperture_m = rng.random_range(0.03..=0.05);
     let place_height = target.height_m + object.grasp_height_m + rng.random_range(0.0..=0.008);
     let place = Vector3::new(target_position.x, target_position.y, place_height)
         + (grasp - object_position).xy().push(0.0);
@@ -204,74 +213,67 @@ pub fn human_demo(
     let end = place + Vector3::new(0.08 * home.x, 0.08 * home.y, rng.random_range(0.1..=0.16));
     let end_rotation = top_down_rotation(grasp_yaw + rng.random_range(-0.2..=0.2))
         * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -tilt);
+    HandPlan {
+        start,
+        start_rotation,
+        pre_grasp,
+        grasp,
+        grasp_rotation,
+        lift,
+        above_target,
+        place,
+        end,
+        end_rotation,
+        contact_m,
+        open_m,
+        rest_aperture_m,
+    }
+}
+
+/// The key whose end closes the pinch, and the one during which it opens.
+const GRASP_DONE_KEY: usize = 3;
+const RELEASE_KEY: usize = 7;
+
+/// The plan as keys, each segment with its nominal duration and a drawn time warp.
+fn plan_keys(plan: &HandPlan, rng: &mut ChaCha8Rng) -> Vec<Key> {
     let mut gamma = || rng.random_range(0.75..=1.3);
-    let mut keys = vec![
-        Key {
-            position: start,
-            rotation: start_rotation,
-            aperture_m: rest_aperture,
-            duration_s: 0.0,
-            gamma: 1.0,
-        },
-        Key {
-            position: pre_grasp,
-            rotation: grasp_rotation,
-            aperture_m: open,
-            duration_s: 1.2,
-            gamma: gamma(),
-        },
-        Key {
-            position: grasp,
-            rotation: grasp_rotation,
-            aperture_m: open,
-            duration_s: 0.45,
-            gamma: gamma(),
-        },
-        Key {
-            position: grasp,
-            rotation: grasp_rotation,
-            aperture_m: contact,
-            duration_s: 0.3,
-            gamma: 1.0,
-        },
-        Key {
-            position: lift,
-            rotation: grasp_rotation,
-            aperture_m: contact,
-            duration_s: 0.45,
-            gamma: gamma(),
-        },
-        Key {
-            position: above_target,
-            rotation: grasp_rotation,
-            aperture_m: contact,
-            duration_s: 1.0,
-            gamma: gamma(),
-        },
-        Key {
-            position: place,
-            rotation: grasp_rotation,
-            aperture_m: contact,
-            duration_s: 0.45,
-            gamma: gamma(),
-        },
-        Key {
-            position: place,
-            rotation: grasp_rotation,
-            aperture_m: open - 0.01,
-            duration_s: 0.25,
-            gamma: 1.0,
-        },
-        Key {
-            position: end,
-            rotation: end_rotation,
-            aperture_m: rest_aperture + 0.02,
-            duration_s: 0.8,
-            gamma: gamma(),
-        },
-    ];
-    // Per-demo pace: each segment's duration varies ±25 %, then all are scaled to fill the
-    // clip minus a short final hold.
+    let key = |position, rotation, aperture_m, duration_s, warp| Key {
+        position,
+        rotation,
+        aperture_m,
+        duration_s,
+        gamma: warp,
+    };
+    let grasp_rotation = plan.grasp_rotation;
+    let (open, contact) = (plan.open_m, plan.contact_m);
+    vec![
+        key(
+            plan.start,
+            plan.start_rotation,
+            plan.rest_aperture_m,
+            0.0,
+            1.0,
+        ),
+        key(plan.pre_grasp, grasp_rotation, open, 1.2, gamma()),
+        key(plan.grasp, grasp_rotation, open, 0.45, gamma()),
+        key(plan.grasp, grasp_rotation, contact, 0.3, 1.0),
+        key(plan.lift, grasp_rotation, contact, 0.45, gamma()),
+        key(plan.above_target, grasp_rotation, contact, 1.0, gamma()),
+        key(plan.place, grasp_rotation, contact, 0.45, gamma()),
+        key(plan.place, grasp_rotation, open - 0.01, 0.25, 1.0),
+        key(
+            plan.end,
+            plan.end_rotation,
+            plan.rest_aperture_m + 0.02,
+            0.8,
+            gamma(),
+        ),
+    ]
+}
+
+/// Per-demo pace: each segment's duration varies ±25 %, then all are scaled to fill the
+/// clip minus a short final hold.
+fn pace_keys(keys: &mut [Key], params: &HumanDemoParams, rng: &mut ChaCha8Rng) {
     for key in keys.iter_mut().skip(1) {
         key.duration_s *= rng.random_range(0.75..=1.25);
     }
@@ -283,10 +285,21 @@ pub fn human_demo(
     for key in keys.iter_mut() {
         key.duration_s *= scale;
     }
-    let grasp_done_key = 3; // index of the key whose end closes the pinch
-    let release_key = 7;
-    let mut true_pinch_pose = Vec::with_capacity(params.frames);
-    let mut true_aperture_m = Vec::with_capacity(params.frames);
+}
+
+/// The true pinch path sampled at each frame.
+struct HandPath {
+    pinch_pose: Vec<Isometry3<f64>>,
+    aperture_m: Vec<f64>,
+    /// Segment (index of its end key) and progress τ ∈ [0, 1] per frame.
+    segment_of_frame: Vec<(usize, f64)>,
+}
+
+/// Samples the keys at each frame time: minimum-jerk position, slerped rotation and an
+/// aperture that pre-shapes during the reach.
+fn sample_hand_path(keys: &[Key], params: &HumanDemoParams) -> HandPath {
+    let mut pinch_pose = Vec::with_capacity(params.frames);
+    let mut aperture_m = Vec::with_capacity(params.frames);
     let mut segment_of_frame = Vec::with_capacity(params.frames);
     for frame in 0..params.frames {
         let t = frame as f64 / params.fps;
@@ -312,29 +325,44 @@ pub fn human_demo(
         } else {
             a.aperture_m + (b.aperture_m - a.aperture_m) * s
         };
-        true_pinch_pose.push(Isometry3::from_parts(
+        pinch_pose.push(Isometry3::from_parts(
             Translation3::from(position),
             rotation,
         ));
-        true_aperture_m.push(aperture);
+        aperture_m.push(aperture);
         segment_of_frame.push((k, tau));
     }
-    // The object: resting until the pinch closes on it, then carried, then settled.
-    let mut object_pose = Vec::with_capacity(params.frames);
-    let mut held = Vec::with_capacity(params.frames);
+    HandPath {
+        pinch_pose,
+        aperture_m,
+        segment_of_frame,
+    }
+}
+
+/// The object per frame and whether it is held: resting until the pinch closes on it, then
+/// carried, then settled.
+fn object_path(
+    task: Task,
+    initial: &InitialState,
+    path: &HandPath,
+) -> (Vec<Isometry3<f64>>, Vec<bool>) {
+    let target = task.target();
+    let frames = path.pinch_pose.len();
+    let mut object_pose = Vec::with_capacity(frames);
+    let mut held = Vec::with_capacity(frames);
     let mut current = initial.object_pose;
     let mut state = ObjectState::Resting {
         support: super::object_rules::Support::Table,
         dropped: false,
     };
-    for frame in 0..params.frames {
-        let (k, tau) = segment_of_frame[frame];
-        let holding = (k > grasp_done_key || (k == grasp_done_key && tau >= 1.0))
-            && k < release_key
-            || (k == release_key && tau <= 0.0);
+    for frame in 0..frames {
+        let (k, tau) = path.segment_of_frame[frame];
+        let holding = (k > GRASP_DONE_KEY || (k == GRASP_DONE_KEY && tau >= 1.0))
+            && k < RELEASE_KEY
+            || (k == RELEASE_KEY && tau <= 0.0);
         match (state, holding) {
             (ObjectState::Resting { .. }, true) if frame > 0 => {
-                let pinch = true_pinch_pose[frame - 1];
+                let pinch = path.pinch_pose[frame - 1];
                 state = ObjectState::Held {
                     tcp_t_object: pinch.inverse() * current,
                 };
@@ -347,18 +375,27 @@ pub fn human_demo(
             _ => {}
         }
         if let ObjectState::Held { tcp_t_object } = state {
-            current = true_pinch_pose[frame] * tcp_t_object;
+            current = path.pinch_pose[frame] * tcp_t_object;
         }
         object_pose.push(current);
         held.push(matches!(state, ObjectState::Held { .. }));
     }
+    (object_pose, held)
+}
+
+/// The 21 hand keypoints of one frame (OpenPose order), metres.
+type HandKeypoints = [[f64; 3]; 21];
+
+/// The true hand keypoints per frame, in the base frame and in the camera frame.
+fn true_keypoints(camera: &Camera, path: &HandPath) -> (Vec<HandKeypoints>, Vec<HandKeypoints>) {
     let camera_t_base = camera.base_T_camera.inverse();
-    let true_keypoints_base: Vec<[[f64; 3]; 21]> = true_pinch_pose
+    let keypoints_base: Vec<HandKeypoints> = path
+        .pinch_pose
         .iter()
-        .zip(&true_aperture_m)
+        .zip(&path.aperture_m)
         .map(|(pose, &aperture)| keypoints(pose, aperture))
         .collect();
-    let true_keypoints_camera_m: Vec<[[f64; 3]; 21]> = true_keypoints_base
+    let keypoints_camera_m: Vec<HandKeypoints> = keypoints_base
         .iter()
         .map(|points| {
             points.map(|p| {
@@ -367,30 +404,79 @@ pub fn human_demo(
             })
         })
         .collect();
+    (keypoints_base, keypoints_camera_m)
+}
+
+/// The demo's source video: table, task objects and the hand, frame by frame.
+fn render_demo_frames(
+    camera: &Camera,
+    task: Task,
+    initial: &InitialState,
+    object_pose: &[Isometry3<f64>],
+    keypoints_base: &[HandKeypoints],
+    params: &HumanDemoParams,
+    renderer: &mut Renderer,
+) -> Vec<RgbImage> {
+    let mut frames = Vec::new();
+    let small = camera_at_resolution(camera, params.image_width, params.image_height);
+    let style = RenderStyle::default();
+    let mut primitives = Vec::new();
+    for frame in 0..params.frames {
+        primitives.clear();
+        primitives.push(table_primitive());
+        task_primitives(
+            task,
+            &object_pose[frame],
+            &initial.target_pose,
+            &mut primitives,
+        );
+        hand_primitives(&keypoints_base[frame], &mut primitives);
+        frames.push(renderer.render(&small, &primitives, &style));
+    }
+    frames
+}
+
+/// Generates demo `index` of `task`.
+pub fn human_demo(
+    arm: &dyn ArmKinematics,
+    camera: &Camera,
+    task: Task,
+    index: usize,
+    params: &HumanDemoParams,
+    renderer: &mut Renderer,
+) -> Result<HumanDemo, WorldError> {
+    check_params(params)?;
+    let seed = trial_seed(params.seed ^ HUMAN_SEED_SALT, task, index);
+    let initial =
+        params
+            .scene
+            .sample(task, arm.rest_posture_rad(), arm.joint_limits_rad(), seed)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(split_mix64(seed));
+    let plan = plan_hand(&initial, task, &mut rng);
+    let mut keys = plan_keys(&plan, &mut rng);
+    pace_keys(&mut keys, params, &mut rng);
+    let path = sample_hand_path(&keys, params);
+    let (object_pose, held) = object_path(task, &initial, &path);
+    let (true_keypoints_base, true_keypoints_camera_m) = true_keypoints(camera, &path);
     let track = estimate_track(
         &true_keypoints_camera_m,
         params.fps,
         &params.noise,
         split_mix64(seed ^ 1),
     )?;
-    let mut frames = Vec::new();
-    if params.render_frames {
-        let small = camera_at_resolution(camera, params.image_width, params.image_height);
-        let style = RenderStyle::default();
-        let mut primitives = Vec::new();
-        for frame in 0..params.frames {
-            primitives.clear();
-            primitives.push(table_primitive());
-            task_primitives(
-                task,
-                &object_pose[frame],
-                &initial.target_pose,
-                &mut primitives,
-            );
-            hand_primitives(&true_keypoints_base[frame], &mut primitives);
-            frames.push(renderer.render(&small, &primitives, &style));
-        }
-    }
+    let frames = if params.render_frames {
+        render_demo_frames(
+            camera,
+            task,
+            &initial,
+            &object_pose,
+            &true_keypoints_base,
+            params,
+            renderer,
+        )
+    } else {
+        Vec::new()
+    };
     Ok(HumanDemo {
         task,
         demo_id: format!("{}-human-{index:04}", task.id()),
@@ -398,12 +484,12 @@ pub fn human_demo(
         initial,
         fps: params.fps,
         true_wrist_m: true_keypoints_base.iter().map(|p| p[0]).collect(),
-        true_pinch_pose,
-        true_aperture_m,
+        true_pinch_pose: path.pinch_pose,
+        true_aperture_m: path.aperture_m,
         true_keypoints_camera_m,
         object_pose,
         held,
-        contact_width_m: contact,
+        contact_width_m: plan.contact_m,
         track,
         camera: camera.clone(),
         frames,

@@ -8,7 +8,7 @@
 //! open → retreat → idle. Commands follow the `tabletop` convention: translation in metres
 //! per step, roll-pitch-yaw of R_goal·R_tcpᵀ (clamped), gripper 1 = open, 0 = closed.
 
-use super::arm::top_down_rotation;
+use super::arm::{top_down_rotation, yaw_of};
 use super::error::{WorldError, check_range};
 use super::tabletop::TabletopState;
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
@@ -113,20 +113,6 @@ pub struct ScriptedOperator {
     /// TCP height above the object's bottom when it was grasped.
     hold_height_m: f64,
     retreat_goal: Option<Vector3<f64>>,
-}
-
-/// The yaw among `base + k·symmetry` closest to `current` (symmetry 0 = any: `current`).
-fn closest_yaw(base: f64, symmetry: f64, current: f64) -> f64 {
-    if symmetry <= 0.0 {
-        return current;
-    }
-    let k = ((current - base) / symmetry).round();
-    base + k * symmetry
-}
-
-fn tcp_yaw(tcp: &Isometry3<f64>) -> f64 {
-    let x = tcp.rotation * Vector3::x();
-    x.y.atan2(x.x)
 }
 
 impl ScriptedOperator {
@@ -253,128 +239,163 @@ impl ScriptedOperator {
     /// The command of the current phase (no pause).
     fn phase_command(&mut self, state: &TabletopState) -> [f64; 7] {
         let tcp = state.frames.tcp;
-        let object = state.task.object();
-        let target = state.task.target();
-        let object_position = state.object_pose.translation.vector;
-        let yaw_now = tcp_yaw(&tcp);
-        let object_yaw = {
-            let x = state.object_pose.rotation * Vector3::x();
-            x.y.atan2(x.x)
-        };
-        let grasp_yaw = *self.grasp_yaw_rad.get_or_insert_with(|| {
-            let symmetry = if object.yaw_symmetry_rad > 0.0 {
-                object.yaw_symmetry_rad
-            } else {
-                std::f64::consts::FRAC_PI_2
-            };
-            closest_yaw(object_yaw, symmetry, yaw_now)
-        });
+        let yaw_now = yaw_of(&tcp);
+        let grasp_yaw = self.grasp_yaw(state, yaw_now);
         match self.phase {
-            Phase::ReachAbove => {
-                let mut goal = object_position + self.grasp_offset_m;
-                goal.z = object_position.z + object.grasp_height_m + self.approach_height_m;
-                if self.overshoot_pending {
-                    let (command, reached) =
-                        self.move_to(&tcp, goal + self.overshoot_m, grasp_yaw, 1.0);
-                    if reached || self.phase_steps > 60 {
-                        self.overshoot_pending = false;
-                    }
-                    return command;
-                }
-                let (command, reached) = self.move_to(&tcp, goal, grasp_yaw, 1.0);
-                if reached && state.gripper_width_m >= 0.079 {
-                    self.enter(Phase::Descend);
-                }
-                command
-            }
-            Phase::Descend => {
-                let mut goal = object_position + self.grasp_offset_m;
-                goal.z = object_position.z + object.grasp_height_m + self.grasp_offset_m.z;
-                let (command, reached) = self.move_to(&tcp, goal, grasp_yaw, 1.0);
-                if reached {
-                    self.enter(Phase::Close);
-                }
-                command
-            }
-            Phase::Close => {
-                if self.wait_steps > 0 {
-                    self.wait_steps -= 1;
-                    return [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
-                }
-                if state.is_held() {
-                    self.hold_height_m = tcp.translation.vector.z - object_position.z;
-                    self.enter(Phase::Lift);
-                } else if state.gripper_width_m <= 0.0 || self.phase_steps > 30 {
-                    // Missed: open, go back up and try again with a fresh grasp point.
-                    self.grasp_yaw_rad = None;
-                    self.grasp_offset_m *= 0.3;
-                    self.enter(Phase::ReachAbove);
-                    return [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
-                }
-                [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-            }
-            Phase::Lift => {
-                let mut goal = tcp.translation.vector;
-                goal.z = self.carry_height_m;
-                let (command, reached) = self.move_to(&tcp, goal, yaw_now, 0.0);
-                if reached || tcp.translation.vector.z >= self.carry_height_m - 0.004 {
-                    self.enter(Phase::Carry);
-                }
-                command
-            }
-            Phase::Carry => {
-                let mut goal = state.target_pose.translation.vector;
-                goal.z = self.carry_height_m;
-                if self.overshoot_pending {
-                    let (command, reached) =
-                        self.move_to(&tcp, goal + self.overshoot_m, yaw_now, 0.0);
-                    if reached || self.phase_steps > 60 {
-                        self.overshoot_pending = false;
-                    }
-                    return command;
-                }
-                // Carry the object's centre (not the TCP) over the target's centre.
-                let object_offset = object_position - tcp.translation.vector;
-                goal.x -= object_offset.x;
-                goal.y -= object_offset.y;
-                let (command, reached) = self.move_to(&tcp, goal, yaw_now, 0.0);
-                if reached {
-                    self.enter(Phase::Lower);
-                }
-                command
-            }
-            Phase::Lower => {
-                let mut goal = tcp.translation.vector;
-                goal.z = target.height_m + self.hold_height_m + self.place_clearance_m;
-                let (command, reached) = self.move_to(&tcp, goal, yaw_now, 0.0);
-                if reached {
-                    self.enter(Phase::Open);
-                }
-                command
-            }
-            Phase::Open => {
-                if self.wait_steps > 0 {
-                    self.wait_steps -= 1;
-                    return [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
-                }
-                if state.gripper_width_m >= 0.079 {
-                    self.enter(Phase::Retreat);
-                }
-                [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
-            }
-            Phase::Retreat => {
-                let goal = *self.retreat_goal.get_or_insert_with(|| {
-                    let mut goal = tcp.translation.vector;
-                    goal.z += 0.1;
-                    goal
-                });
-                let (command, reached) = self.move_to(&tcp, goal, yaw_now, 1.0);
-                if reached {
-                    self.enter(Phase::Idle);
-                }
-                command
-            }
+            Phase::ReachAbove => self.reach_above(state, &tcp, grasp_yaw),
+            Phase::Descend => self.descend(state, &tcp, grasp_yaw),
+            Phase::Close => self.close(state, &tcp),
+            Phase::Lift => self.lift(&tcp, yaw_now),
+            Phase::Carry => self.carry(state, &tcp, yaw_now),
+            Phase::Lower => self.lower(state, &tcp, yaw_now),
+            Phase::Open => self.open(state),
+            Phase::Retreat => self.retreat(&tcp, yaw_now),
             Phase::Idle => [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
         }
+    }
+
+    /// The grasp yaw, chosen once per grasp attempt: the object's symmetric yaw closest to
+    /// the TCP's.
+    fn grasp_yaw(&mut self, state: &TabletopState, yaw_now: f64) -> f64 {
+        let object_yaw = yaw_of(&state.object_pose);
+        *self
+            .grasp_yaw_rad
+            .get_or_insert_with(|| state.task.object().grasp_yaw_near(object_yaw, yaw_now))
+    }
+
+    /// While an overshoot is pending, the move to `goal` plus the overshoot; it ends when
+    /// reached or after 60 steps of the phase.
+    fn overshoot_move(
+        &mut self,
+        tcp: &Isometry3<f64>,
+        goal: Vector3<f64>,
+        yaw: f64,
+        gripper: f64,
+    ) -> Option<[f64; 7]> {
+        if !self.overshoot_pending {
+            return None;
+        }
+        let (command, reached) = self.move_to(tcp, goal + self.overshoot_m, yaw, gripper);
+        if reached || self.phase_steps > 60 {
+            self.overshoot_pending = false;
+        }
+        Some(command)
+    }
+
+    /// Above the object at the approach height, the gripper open.
+    fn reach_above(
+        &mut self,
+        state: &TabletopState,
+        tcp: &Isometry3<f64>,
+        grasp_yaw: f64,
+    ) -> [f64; 7] {
+        let object_position = state.object_pose.translation.vector;
+        let mut goal = object_position + self.grasp_offset_m;
+        goal.z = object_position.z + state.task.object().grasp_height_m + self.approach_height_m;
+        if let Some(command) = self.overshoot_move(tcp, goal, grasp_yaw, 1.0) {
+            return command;
+        }
+        let (command, reached) = self.move_to(tcp, goal, grasp_yaw, 1.0);
+        if reached && state.gripper_width_m >= 0.079 {
+            self.enter(Phase::Descend);
+        }
+        command
+    }
+
+    /// Down to the grasp point.
+    fn descend(&mut self, state: &TabletopState, tcp: &Isometry3<f64>, grasp_yaw: f64) -> [f64; 7] {
+        let object_position = state.object_pose.translation.vector;
+        let mut goal = object_position + self.grasp_offset_m;
+        goal.z = object_position.z + state.task.object().grasp_height_m + self.grasp_offset_m.z;
+        let (command, reached) = self.move_to(tcp, goal, grasp_yaw, 1.0);
+        if reached {
+            self.enter(Phase::Close);
+        }
+        command
+    }
+
+    /// Closes after the grip delay; a missed grasp goes back up for another try.
+    fn close(&mut self, state: &TabletopState, tcp: &Isometry3<f64>) -> [f64; 7] {
+        if self.wait_steps > 0 {
+            self.wait_steps -= 1;
+            return [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
+        }
+        if state.is_held() {
+            self.hold_height_m = tcp.translation.vector.z - state.object_pose.translation.vector.z;
+            self.enter(Phase::Lift);
+        } else if state.gripper_width_m <= 0.0 || self.phase_steps > 30 {
+            // Missed: open, go back up and try again with a fresh grasp point.
+            self.grasp_yaw_rad = None;
+            self.grasp_offset_m *= 0.3;
+            self.enter(Phase::ReachAbove);
+            return [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
+        }
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    }
+
+    /// Straight up to the carry height.
+    fn lift(&mut self, tcp: &Isometry3<f64>, yaw_now: f64) -> [f64; 7] {
+        let mut goal = tcp.translation.vector;
+        goal.z = self.carry_height_m;
+        let (command, reached) = self.move_to(tcp, goal, yaw_now, 0.0);
+        if reached || tcp.translation.vector.z >= self.carry_height_m - 0.004 {
+            self.enter(Phase::Carry);
+        }
+        command
+    }
+
+    /// Over the target at the carry height.
+    fn carry(&mut self, state: &TabletopState, tcp: &Isometry3<f64>, yaw_now: f64) -> [f64; 7] {
+        let mut goal = state.target_pose.translation.vector;
+        goal.z = self.carry_height_m;
+        if let Some(command) = self.overshoot_move(tcp, goal, yaw_now, 0.0) {
+            return command;
+        }
+        // Carry the object's centre (not the TCP) over the target's centre.
+        let object_offset = state.object_pose.translation.vector - tcp.translation.vector;
+        goal.x -= object_offset.x;
+        goal.y -= object_offset.y;
+        let (command, reached) = self.move_to(tcp, goal, yaw_now, 0.0);
+        if reached {
+            self.enter(Phase::Lower);
+        }
+        command
+    }
+
+    /// Down until the object sits just above the target.
+    fn lower(&mut self, state: &TabletopState, tcp: &Isometry3<f64>, yaw_now: f64) -> [f64; 7] {
+        let mut goal = tcp.translation.vector;
+        goal.z = state.task.target().height_m + self.hold_height_m + self.place_clearance_m;
+        let (command, reached) = self.move_to(tcp, goal, yaw_now, 0.0);
+        if reached {
+            self.enter(Phase::Open);
+        }
+        command
+    }
+
+    /// Opens after the release delay.
+    fn open(&mut self, state: &TabletopState) -> [f64; 7] {
+        if self.wait_steps > 0 {
+            self.wait_steps -= 1;
+            return [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        }
+        if state.gripper_width_m >= 0.079 {
+            self.enter(Phase::Retreat);
+        }
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+    }
+
+    /// 10 cm straight up from where the release happened.
+    fn retreat(&mut self, tcp: &Isometry3<f64>, yaw_now: f64) -> [f64; 7] {
+        let goal = *self.retreat_goal.get_or_insert_with(|| {
+            let mut goal = tcp.translation.vector;
+            goal.z += 0.1;
+            goal
+        });
+        let (command, reached) = self.move_to(tcp, goal, yaw_now, 1.0);
+        if reached {
+            self.enter(Phase::Idle);
+        }
+        command
     }
 }

@@ -196,7 +196,7 @@ pub fn default_camera() -> Result<Camera, WorldError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::world::arm::{ArmKinematics, Fr3Arm};
+    use crate::world::arm::{ArmKinematics, Fr3Arm, yaw_of};
 
     #[test]
     fn samples_stay_in_the_workspace_apart_and_are_reproducible() {
@@ -241,10 +241,6 @@ mod tests {
             yaw_max_rad: Some(0.2),
             ..SceneParams::default()
         };
-        let yaw = |pose: &Isometry3<f64>| {
-            let x = pose.rotation * Vector3::x();
-            x.y.atan2(x.x)
-        };
         for task in Task::ALL {
             for seed in 0..50 {
                 let s = params
@@ -256,8 +252,8 @@ mod tests {
                 );
                 assert!((0.5..=0.56).contains(&o.x) && (-0.15..=-0.09).contains(&o.y));
                 assert!((0.5..=0.56).contains(&t.x) && (0.09..=0.15).contains(&t.y));
-                assert!(yaw(&s.object_pose).abs() <= 0.2 + 1e-12);
-                assert!(yaw(&s.target_pose).abs() <= 0.2 + 1e-12);
+                assert!(yaw_of(&s.object_pose).abs() <= 0.2 + 1e-12);
+                assert!(yaw_of(&s.target_pose).abs() <= 0.2 + 1e-12);
             }
         }
         let inverted = SceneParams {

@@ -214,6 +214,18 @@ impl ObjectSpec {
         }
     }
 
+    /// The grasp yaw nearest `preferred_rad` for the object at yaw `object_yaw_rad`: the
+    /// object's yaw plus a whole number of its symmetry steps (π/2 steps when any angle is
+    /// symmetric), radians.
+    pub fn grasp_yaw_near(&self, object_yaw_rad: f64, preferred_rad: f64) -> f64 {
+        let symmetry = if self.yaw_symmetry_rad > 0.0 {
+            self.yaw_symmetry_rad
+        } else {
+            std::f64::consts::FRAC_PI_2
+        };
+        object_yaw_rad + ((preferred_rad - object_yaw_rad) / symmetry).round() * symmetry
+    }
+
     /// Radius of the smallest vertical cylinder about the object's centre that holds it.
     pub fn footprint_radius_m(&self) -> f64 {
         match self.shape {
