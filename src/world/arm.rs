@@ -48,16 +48,37 @@ pub struct IkSolution {
     pub rotation_error_rad: f64,
 }
 
+/// An arm's joint table, one value per actuated joint.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JointTable {
+    /// Lower and upper joint limits, radians.
+    pub lower_rad: Vec<f64>,
+    pub upper_rad: Vec<f64>,
+    /// Maximum joint speed, rad/s.
+    pub speed_rad_s: Vec<f64>,
+    /// A comfortable posture: the start of every scene and the IK's null-space pull.
+    pub rest_rad: Vec<f64>,
+}
+
 /// Kinematics the world needs from a robot model.
 pub trait ArmKinematics: Send + Sync {
     /// Number of actuated arm joints.
     fn joint_count(&self) -> usize;
+    /// Limits, speed limits and rest posture of the actuated joints.
+    fn joint_table(&self) -> &JointTable;
     /// Lower and upper joint limits, radians.
-    fn joint_limits_rad(&self) -> (&[f64], &[f64]);
+    fn joint_limits_rad(&self) -> (&[f64], &[f64]) {
+        let table = self.joint_table();
+        (&table.lower_rad, &table.upper_rad)
+    }
     /// Maximum joint speed, rad/s, per joint.
-    fn joint_speed_limits_rad_s(&self) -> &[f64];
+    fn joint_speed_limits_rad_s(&self) -> &[f64] {
+        &self.joint_table().speed_rad_s
+    }
     /// A comfortable posture: the start of every scene and the IK's null-space pull.
-    fn rest_posture_rad(&self) -> &[f64];
+    fn rest_posture_rad(&self) -> &[f64] {
+        &self.joint_table().rest_rad
+    }
     /// Base-frame frames of every link for joint positions `q`.
     fn frames(&self, q: &[f64]) -> ArmFrames;
     /// Joints that bring the TCP to `target`, starting from `seed` (warm start).
@@ -75,10 +96,7 @@ pub trait ArmKinematics: Send + Sync {
 /// T_i = RotX(α_{i−1})·TransX(a_{i−1})·RotZ(θ_i)·TransZ(d_i)).
 #[derive(Clone, Debug)]
 pub struct Fr3Arm {
-    lower_rad: [f64; 7],
-    upper_rad: [f64; 7],
-    speed_rad_s: [f64; 7],
-    rest_rad: [f64; 7],
+    joint_table: JointTable,
 }
 
 /// (a, d, α) per joint, Franka's documentation (DESIGN.md §1).
@@ -97,21 +115,15 @@ const TCP_OFFSET_M: f64 = 0.1034;
 impl Default for Fr3Arm {
     fn default() -> Self {
         Self {
-            // FR3 limits from Franka's documentation (DESIGN.md §1).
-            lower_rad: [-2.9007, -1.8361, -2.9007, -3.0770, -2.8763, 0.4398, -3.0508],
-            upper_rad: [2.9007, 1.8361, 2.9007, -0.1169, 2.8763, 4.6216, 3.0508],
-            // FR3 datasheet joint speed limits (rad/s).
-            speed_rad_s: [2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26],
-            // Franka's "ready" posture: gripper pointing down in front of the base.
-            rest_rad: [
-                0.0,
-                -std::f64::consts::FRAC_PI_4,
-                0.0,
-                -3.0 * std::f64::consts::FRAC_PI_4,
-                0.0,
-                std::f64::consts::FRAC_PI_2,
-                std::f64::consts::FRAC_PI_4,
-            ],
+            joint_table: JointTable {
+                // FR3 limits from Franka's documentation (DESIGN.md §1).
+                lower_rad: vec![-2.9007, -1.8361, -2.9007, -3.0770, -2.8763, 0.4398, -3.0508],
+                upper_rad: vec![2.9007, 1.8361, 2.9007, -0.1169, 2.8763, 4.6216, 3.0508],
+                // FR3 datasheet joint speed limits (rad/s).
+                speed_rad_s: vec![2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26],
+                // Franka's "ready" posture: gripper pointing down in front of the base.
+                rest_rad: crate::robot::FRANKA_READY_POSE.to_vec(),
+            },
         }
     }
 }
@@ -157,16 +169,8 @@ impl ArmKinematics for Fr3Arm {
         7
     }
 
-    fn joint_limits_rad(&self) -> (&[f64], &[f64]) {
-        (&self.lower_rad, &self.upper_rad)
-    }
-
-    fn joint_speed_limits_rad_s(&self) -> &[f64] {
-        &self.speed_rad_s
-    }
-
-    fn rest_posture_rad(&self) -> &[f64] {
-        &self.rest_rad
+    fn joint_table(&self) -> &JointTable {
+        &self.joint_table
     }
 
     fn frames(&self, q: &[f64]) -> ArmFrames {
@@ -201,7 +205,7 @@ impl ArmKinematics for Fr3Arm {
         const MAX_ITERATIONS: usize = 60;
         let mut q = [0.0; 7];
         for (i, value) in q.iter_mut().enumerate() {
-            *value = seed.get(i).copied().unwrap_or(self.rest_rad[i]);
+            *value = seed.get(i).copied().unwrap_or(self.joint_table.rest_rad[i]);
         }
         let mut error = Vector6::zeros();
         for _ in 0..MAX_ITERATIONS {
@@ -219,7 +223,7 @@ impl ArmKinematics for Fr3Arm {
             let mut step = pseudo_inverse * error;
             let mut pull = SMatrix::<f64, 7, 1>::zeros();
             for i in 0..7 {
-                pull[i] = NULL_GAIN * (self.rest_rad[i] - q[i]);
+                pull[i] = NULL_GAIN * (self.joint_table.rest_rad[i] - q[i]);
             }
             step += (SMatrix::<f64, 7, 7>::identity() - pseudo_inverse * jacobian) * pull;
             let largest = step.amax();
@@ -227,7 +231,8 @@ impl ArmKinematics for Fr3Arm {
                 step *= 0.2 / largest;
             }
             for i in 0..7 {
-                q[i] = (q[i] + step[i]).clamp(self.lower_rad[i], self.upper_rad[i]);
+                q[i] = (q[i] + step[i])
+                    .clamp(self.joint_table.lower_rad[i], self.joint_table.upper_rad[i]);
             }
         }
         let final_error = pose_error(target, &self.frames(&q).tcp);

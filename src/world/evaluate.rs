@@ -700,26 +700,12 @@ mod tests {
         let c = initial_states(arm.as_ref(), Task::CubePad, &params).unwrap();
         assert_ne!(a[0].1.object_pose, c[0].1.object_pose);
         let mut policy = ScriptedPolicy::new(OperatorParams::default());
-        let first = evaluate(
-            &mut policy,
-            &arm,
-            &default_camera().unwrap(),
-            Task::CupCoaster,
-            &params,
-        )
-        .unwrap();
-        let second = evaluate(
-            &mut policy,
-            &arm,
-            &default_camera().unwrap(),
-            Task::CupCoaster,
-            &params,
-        )
-        .unwrap();
-        assert_eq!(
-            serde_json::to_string(&first).unwrap(),
-            serde_json::to_string(&second).unwrap()
-        );
+        let camera = default_camera().unwrap();
+        let mut run = || {
+            let result = evaluate(&mut policy, &arm, &camera, Task::CupCoaster, &params);
+            serde_json::to_string(&result.unwrap()).unwrap()
+        };
+        assert_eq!(run(), run());
     }
 
     #[test]

@@ -146,23 +146,10 @@ mod tests {
             ..TeleopParams::default()
         };
         let urdf = Some(crate::robot::FR3_URDF);
-        let a = record_episodes(
-            &arm,
-            &default_camera().unwrap(),
-            urdf,
-            Task::CubePad,
-            &params,
-        )
-        .unwrap();
-        let b = record_episodes(
-            &arm,
-            &default_camera().unwrap(),
-            urdf,
-            Task::CubePad,
-            &params,
-        )
-        .unwrap();
-        assert_eq!(a, b);
+        let camera = default_camera().unwrap();
+        let record = || record_episodes(&arm, &camera, urdf, Task::CubePad, &params).unwrap();
+        let a = record();
+        assert_eq!(a, record());
         let lengths: Vec<usize> = a.iter().map(|e| e.steps.len()).collect();
         assert!(a.iter().all(|e| e.meta.success), "{lengths:?}");
         assert!(lengths.windows(2).any(|w| w[0] != w[1]), "{lengths:?}");

@@ -6,7 +6,7 @@
 //! Joint vectors seen by the world hold the TCP chain's variables (the 7 arm joints); the
 //! prismatic finger joints outside that chain are set to half the gripper width each.
 
-use super::arm::{ArmFrames, ArmKinematics, ArmVisual, BodyPart, IkSolution};
+use super::arm::{ArmFrames, ArmKinematics, ArmVisual, BodyPart, IkSolution, JointTable};
 use super::shape::Shape;
 use crate::robot::{IkParams, IkSolver, Robot, RobotError, SerialChain, Shape as RobotShape};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
@@ -17,10 +17,7 @@ pub struct UrdfArm {
     robot: Robot,
     chain: SerialChain,
     ik_params: IkParams,
-    lower_rad: Vec<f64>,
-    upper_rad: Vec<f64>,
-    speed_rad_s: Vec<f64>,
-    rest_rad: Vec<f64>,
+    joint_table: JointTable,
     /// For each chain variable, its index in the robot's independent joint vector.
     chain_to_full: Vec<usize>,
     /// Independent prismatic joints outside the chain (the fingers), with their limits.
@@ -116,10 +113,12 @@ impl UrdfArm {
             robot,
             chain,
             ik_params,
-            lower_rad,
-            upper_rad,
-            speed_rad_s,
-            rest_rad: rest_rad.to_vec(),
+            joint_table: JointTable {
+                lower_rad,
+                upper_rad,
+                speed_rad_s,
+                rest_rad: rest_rad.to_vec(),
+            },
             chain_to_full,
             fingers,
             joint_links,
@@ -132,7 +131,7 @@ impl UrdfArm {
     fn full_joint_vector(&self, q: &[f64], gripper_width_m: f64) -> Vec<f64> {
         let mut full = vec![0.0; self.robot.independent_joints.len()];
         for (i, &index) in self.chain_to_full.iter().enumerate() {
-            full[index] = q.get(i).copied().unwrap_or(self.rest_rad[i]);
+            full[index] = q.get(i).copied().unwrap_or(self.joint_table.rest_rad[i]);
         }
         for &(index, lower, upper) in &self.fingers {
             full[index] = (0.5 * gripper_width_m).clamp(lower, upper);
@@ -153,16 +152,8 @@ impl ArmKinematics for UrdfArm {
         self.chain.dof()
     }
 
-    fn joint_limits_rad(&self) -> (&[f64], &[f64]) {
-        (&self.lower_rad, &self.upper_rad)
-    }
-
-    fn joint_speed_limits_rad_s(&self) -> &[f64] {
-        &self.speed_rad_s
-    }
-
-    fn rest_posture_rad(&self) -> &[f64] {
-        &self.rest_rad
+    fn joint_table(&self) -> &JointTable {
+        &self.joint_table
     }
 
     fn frames(&self, q: &[f64]) -> ArmFrames {
@@ -207,60 +198,49 @@ impl ArmKinematics for UrdfArm {
             let part = self.parts[index];
             for collision in &link.collisions {
                 let pose = poses[index] * collision.link_T_shape;
+                let visual = |shape, pose| ArmVisual { shape, pose, part };
                 match collision.shape {
-                    RobotShape::Box { half_extents_m } => out.push(ArmVisual {
-                        shape: Shape::Box {
+                    RobotShape::Box { half_extents_m } => out.push(visual(
+                        Shape::Box {
                             half_extents_m,
                             centre_m: [0.0; 3],
                         },
                         pose,
-                        part,
-                    }),
-                    RobotShape::Cylinder { radius_m, length_m } => out.push(ArmVisual {
-                        shape: Shape::Cylinder {
-                            radius_m,
-                            half_height_m: 0.5 * length_m,
-                            centre_m: [0.0; 3],
-                        },
-                        pose,
-                        part,
-                    }),
-                    RobotShape::Sphere { radius_m } => out.push(ArmVisual {
-                        shape: Shape::Ellipsoid {
-                            radii_m: [radius_m; 3],
-                            centre_m: [0.0; 3],
-                        },
-                        pose,
-                        part,
-                    }),
+                    )),
+                    RobotShape::Cylinder { radius_m, length_m } => {
+                        out.push(visual(cylinder(radius_m, length_m), pose));
+                    }
+                    RobotShape::Sphere { radius_m } => out.push(visual(sphere(radius_m), pose)),
                     RobotShape::Capsule { radius_m, length_m } => {
-                        out.push(ArmVisual {
-                            shape: Shape::Cylinder {
-                                radius_m,
-                                half_height_m: 0.5 * length_m,
-                                centre_m: [0.0; 3],
-                            },
-                            pose,
-                            part,
-                        });
+                        out.push(visual(cylinder(radius_m, length_m), pose));
                         for end in [-0.5, 0.5] {
-                            out.push(ArmVisual {
-                                shape: Shape::Ellipsoid {
-                                    radii_m: [radius_m; 3],
-                                    centre_m: [0.0; 3],
-                                },
-                                pose: pose
-                                    * Isometry3::from_parts(
-                                        Translation3::new(0.0, 0.0, end * length_m),
-                                        UnitQuaternion::identity(),
-                                    ),
-                                part,
-                            });
+                            let cap = Isometry3::from_parts(
+                                Translation3::new(0.0, 0.0, end * length_m),
+                                UnitQuaternion::identity(),
+                            );
+                            out.push(visual(sphere(radius_m), pose * cap));
                         }
                     }
                 }
             }
         }
+    }
+}
+
+/// A drawn cylinder along z, centred on its frame.
+fn cylinder(radius_m: f64, length_m: f64) -> Shape {
+    Shape::Cylinder {
+        radius_m,
+        half_height_m: 0.5 * length_m,
+        centre_m: [0.0; 3],
+    }
+}
+
+/// A drawn sphere centred on its frame.
+fn sphere(radius_m: f64) -> Shape {
+    Shape::Ellipsoid {
+        radii_m: [radius_m; 3],
+        centre_m: [0.0; 3],
     }
 }
 
