@@ -675,6 +675,30 @@ fn gripper_at(gripper: &[Sample<f64>], pick: Pick) -> f64 {
     }
 }
 
+/// The error for a gap run under `GapPolicy::Fail`, its times from the first tick.
+fn gap_error(run: &GapRun, grid: &[u64], t0: u64, rule: ResampleRule, file: &Path) -> EpisodeError {
+    EpisodeError::Gap {
+        file: file.to_path_buf(),
+        topic: run.topic.clone(),
+        from_ns: grid[run.first_step] - t0,
+        to_ns: grid[run.last_step] - t0,
+        missing_steps: run.last_step - run.first_step + 1,
+        max_skew_ns: rule.max_skew_ns,
+    }
+}
+
+/// Message counts of the layout topics read, and the names of the other topics.
+fn tally_topics(counts: &BTreeMap<String, usize>, camera_name: &str, report: &mut ReadReport) {
+    for (topic, count) in counts {
+        let used = required_topics(camera_name).iter().any(|(t, _)| t == topic);
+        if used {
+            report.messages.insert(topic.clone(), *count);
+        } else {
+            report.ignored_topics.push(topic.clone());
+        }
+    }
+}
+
 fn assemble(
     mut g: Gathered,
     file: &Path,
@@ -692,14 +716,7 @@ fn assemble(
     };
     let picks = resample_streams(&g, &grid, &image, rule, &mut report);
     if let (GapPolicy::Fail, Some(run)) = (options.on_gap, report.gaps.first()) {
-        return Err(EpisodeError::Gap {
-            file: file.to_path_buf(),
-            topic: run.topic.clone(),
-            from_ns: grid[run.first_step] - t0,
-            to_ns: grid[run.last_step] - t0,
-            missing_steps: run.last_step - run.first_step + 1,
-            max_skew_ns: rule.max_skew_ns,
-        });
+        return Err(gap_error(run, &grid, t0, rule, file));
     }
     let kept: Vec<usize> = (0..ticks).filter(|&k| picks.complete(k)).collect();
     let kept_set: BTreeSet<usize> = kept.iter().copied().collect();
@@ -735,14 +752,7 @@ fn assemble(
         });
     }
 
-    for (topic, count) in &g.counts {
-        let used = required_topics(camera_name).iter().any(|(t, _)| t == topic);
-        if used {
-            report.messages.insert(topic.clone(), *count);
-        } else {
-            report.ignored_topics.push(topic.clone());
-        }
-    }
+    tally_topics(&g.counts, camera_name, &mut report);
     let episode = Episode {
         meta,
         camera,

@@ -293,6 +293,18 @@ fn draw_style(params: &GeneratorParams, unit: &Normal<f64>, rng: &mut ChaCha8Rng
     style
 }
 
+/// Gripper-timing error: the width the gripper shows with frame `content`, taken from the
+/// source frame `shift` frames earlier (the contact width while held, else the aperture), of
+/// `n` frames.
+fn shown_gripper_width(demo: &HumanDemo, content: usize, shift: i64, n: usize) -> f64 {
+    let gripper_index = (content as i64 - shift).clamp(0, n as i64 - 1) as usize;
+    if demo.held[gripper_index] {
+        demo.contact_width_m
+    } else {
+        demo.true_aperture_m[gripper_index].min(MAX_GRIPPER_WIDTH_M)
+    }
+}
+
 /// What one video's degradations drew.
 struct Degradation {
     shown: Vec<f64>,
@@ -342,13 +354,7 @@ fn render_video(
     for (i, &t) in degradation.shown.iter().enumerate() {
         let q = lerp_joints(t);
         let content = t.round() as usize;
-        let gripper_index =
-            (content as i64 - degradation.gripper_shift).clamp(0, n as i64 - 1) as usize;
-        let width = if demo.held[gripper_index] {
-            demo.contact_width_m
-        } else {
-            demo.true_aperture_m[gripper_index].min(MAX_GRIPPER_WIDTH_M)
-        };
+        let width = shown_gripper_width(demo, content, degradation.gripper_shift, n);
         let offset_pose =
             translation_offset(offset_at(&degradation.offset_terms, i as f64 / demo.fps));
         primitives.clear();
