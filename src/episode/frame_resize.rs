@@ -5,6 +5,7 @@
 //! stretches); normalized image coordinates are unchanged by such a stretch.
 
 use crate::image::RgbImage;
+use rayon::prelude::*;
 
 /// For each output index, the source indices it covers and their weights (summing to 1).
 fn coverage(source: u32, target: u32) -> Vec<Vec<(usize, f32)>> {
@@ -25,6 +26,19 @@ fn coverage(source: u32, target: u32) -> Vec<Vec<(usize, f32)>> {
             taps
         })
         .collect()
+}
+
+/// `frames` resized to `width`×`height`, one after another (a dataset's pixel column), in
+/// parallel: every frame is written by one task into its own slice, so the bytes do not depend
+/// on the thread count.
+pub fn resize_frames(frames: &[&RgbImage], width: u32, height: u32) -> Vec<u8> {
+    let frame_bytes = width as usize * height as usize * 3;
+    let mut pixels = vec![0u8; frames.len() * frame_bytes];
+    pixels
+        .par_chunks_mut(frame_bytes.max(1))
+        .zip(frames.par_iter())
+        .for_each(|(out, frame)| resize_area_into(frame, width, height, out));
+    pixels
 }
 
 /// Resizes `image` to `width`×`height` into `out` (length `width·height·3`).

@@ -12,15 +12,15 @@ use super::Episode;
 use super::action_chunks::{ChunkParams, chunk_starts, episode_delta_actions, normalized_chunk};
 use super::action_normalization::{ActionStats, NormalizationParams};
 use super::error::EpisodeError;
-use super::frame_resize::resize_area_into;
+use super::frame_resize::resize_frames;
 use super::proprio::{PROPRIO_DIM, proprio_vector};
 use super::training_dataset::{DatasetInfo, DatasetKind, RealDataset, TrainingDataset};
 use crate::camera::Camera;
 use crate::geometry::{
     DEFAULT_HORIZON, ImagePath, Waypoints, project_path, waypoints_from_normalized,
 };
+use crate::image::RgbImage;
 use nalgebra::Point3;
-use rayon::prelude::*;
 
 /// Parameters of `data.real_dataset`.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
@@ -180,18 +180,7 @@ pub fn build_real_dataset(
     for (e, episode) in episodes.iter().enumerate() {
         let actions = episode_delta_actions(episode);
         let instruction = &episode.meta.instruction;
-        let id = match dataset
-            .info
-            .instructions
-            .iter()
-            .position(|t| t == instruction)
-        {
-            Some(id) => id,
-            None => {
-                dataset.info.instructions.push(instruction.clone());
-                dataset.info.instructions.len() - 1
-            }
-        };
+        let id = dataset.instruction_id_of(instruction);
         let (path, waypoints) = episode_waypoints(camera, episode, params.horizon)?;
         for t in chunk_starts(actions.len(), &params.chunk) {
             if params.skip_idle && is_idle_step(episode, &actions, t) {
@@ -200,7 +189,7 @@ pub fn build_real_dataset(
             samples.push((e, t));
             dataset.episode_index.push(e as u32);
             dataset.step_index.push(t as u32);
-            dataset.instruction_id.push(id as u32);
+            dataset.instruction_id.push(id);
             for chunk_action in normalized_chunk(&actions, t, &params.chunk, &stats)? {
                 dataset.actions.extend_from_slice(&chunk_action);
             }
@@ -215,19 +204,10 @@ pub fn build_real_dataset(
         }
     }
     // Frames: the dominant cost, resized in parallel straight into the pixel column.
-    let frame_bytes = params.image_width as usize * params.image_height as usize * 3;
-    let mut pixels = vec![0u8; samples.len() * frame_bytes];
-    pixels
-        .par_chunks_mut(frame_bytes.max(1))
-        .zip(samples.par_iter())
-        .for_each(|(out, &(e, t))| {
-            resize_area_into(
-                &episodes[e].steps[t].image,
-                params.image_width,
-                params.image_height,
-                out,
-            )
-        });
+    let frames: Vec<&RgbImage> = (samples.iter())
+        .map(|&(e, t)| &episodes[e].steps[t].image)
+        .collect();
+    let pixels = resize_frames(&frames, params.image_width, params.image_height);
     dataset.pixels = pixels.into();
     Ok(dataset)
 }

@@ -9,12 +9,11 @@
 use super::action_chunks::{ChunkParams, chunk_starts, normalized_chunk};
 use super::action_normalization::{ActionStats, NormalizationParams};
 use super::error::EpisodeError;
-use super::frame_resize::resize_area_into;
+use super::frame_resize::resize_frames;
 use super::real_dataset::check_resolution;
 use super::training_dataset::{DatasetInfo, DatasetKind, SynDataset, TrainingDataset};
 use crate::geometry::{DEFAULT_HORIZON, waypoints_from_normalized};
 use crate::image::RgbImage;
-use rayon::prelude::*;
 
 /// One generated video and what the geometric path derived from it.
 #[derive(Clone, Debug, PartialEq)]
@@ -62,14 +61,10 @@ fn bad_video(video: &SynVideo, detail: String) -> EpisodeError {
     }
 }
 
-/// Builds the dataset. With pseudo-actions, every video must have them and statistics are
-/// computed over all of them unless given.
-pub fn build_syn_dataset(
-    videos: &[SynVideo],
-    params: &SynDatasetParams,
-    stats: Option<&ActionStats>,
-) -> Result<SynDataset, EpisodeError> {
-    check_resolution(params.image_width, params.image_height, params.horizon)?;
+/// Checks that the videos agree (pseudo-actions for all or none, one EE position per frame,
+/// frames − 1 pseudo-actions, one frame size per video); returns whether they carry
+/// pseudo-actions and the last video's frame size.
+fn check_videos(videos: &[SynVideo]) -> Result<(bool, u32, u32), EpisodeError> {
     let with_actions = videos.first().is_some_and(|v| v.pseudo_actions.is_some());
     let (mut width, mut height) = (0, 0);
     for v in videos {
@@ -109,6 +104,18 @@ pub fn build_syn_dataset(
             return Err(bad_video(v, "frames of different sizes".into()));
         }
     }
+    Ok((with_actions, width, height))
+}
+
+/// Builds the dataset. With pseudo-actions, every video must have them and statistics are
+/// computed over all of them unless given.
+pub fn build_syn_dataset(
+    videos: &[SynVideo],
+    params: &SynDatasetParams,
+    stats: Option<&ActionStats>,
+) -> Result<SynDataset, EpisodeError> {
+    check_resolution(params.image_width, params.image_height, params.horizon)?;
+    let (with_actions, width, height) = check_videos(videos)?;
     let stats = match (with_actions, stats) {
         (false, _) => None,
         (true, Some(s)) => Some(s.clone()),
@@ -136,18 +143,7 @@ pub fn build_syn_dataset(
     });
     let mut samples: Vec<(usize, usize)> = Vec::new();
     for (e, video) in videos.iter().enumerate() {
-        let id = match dataset
-            .info
-            .instructions
-            .iter()
-            .position(|t| *t == video.instruction)
-        {
-            Some(id) => id,
-            None => {
-                dataset.info.instructions.push(video.instruction.clone());
-                dataset.info.instructions.len() - 1
-            }
-        };
+        let id = dataset.instruction_id_of(&video.instruction);
         let waypoints = waypoints_from_normalized(&video.ee_normalized, params.horizon)
             .map_err(|e| bad_video(video, e.to_string()))?;
         let starts: Vec<usize> = match (&video.pseudo_actions, &stats) {
@@ -161,7 +157,7 @@ pub fn build_syn_dataset(
             samples.push((e, t));
             dataset.episode_index.push(e as u32);
             dataset.step_index.push(t as u32);
-            dataset.instruction_id.push(id as u32);
+            dataset.instruction_id.push(id);
             (dataset.waypoints).extend(waypoints.targets[t].iter().map(|&x| x as f32));
             dataset.ee_normalized.extend([now[0] as f32, now[1] as f32]);
             if let (Some(actions), Some(stats)) = (&video.pseudo_actions, &stats) {
@@ -171,19 +167,10 @@ pub fn build_syn_dataset(
             }
         }
     }
-    let frame_bytes = params.image_width as usize * params.image_height as usize * 3;
-    let mut pixels = vec![0u8; samples.len() * frame_bytes];
-    pixels
-        .par_chunks_mut(frame_bytes)
-        .zip(samples.par_iter())
-        .for_each(|(out, &(e, t))| {
-            resize_area_into(
-                &videos[e].frames[t],
-                params.image_width,
-                params.image_height,
-                out,
-            )
-        });
+    let frames: Vec<&RgbImage> = (samples.iter())
+        .map(|&(e, t)| &videos[e].frames[t])
+        .collect();
+    let pixels = resize_frames(&frames, params.image_width, params.image_height);
     dataset.pixels = pixels.into();
     Ok(dataset)
 }

@@ -156,6 +156,19 @@ pub type RealDataset = TrainingDataset;
 pub type SynDataset = TrainingDataset;
 
 impl TrainingDataset {
+    /// The id of `instruction` in `info.instructions`, appending it when it is new.
+    pub fn instruction_id_of(&mut self, instruction: &str) -> u32 {
+        let instructions = &mut self.info.instructions;
+        let id = match instructions.iter().position(|t| t == instruction) {
+            Some(id) => id,
+            None => {
+                instructions.push(instruction.to_string());
+                instructions.len() - 1
+            }
+        };
+        id as u32
+    }
+
     /// An empty dataset with these dimensions.
     pub fn empty(info: DatasetInfo) -> Self {
         Self {

@@ -91,12 +91,7 @@ impl IdmConfig {
                 message: format!("{} is not in (0, 1)", self.validation_fraction),
             });
         }
-        self.optimizer
-            .validate()
-            .map_err(|e| PolicyError::InvalidConfig {
-                field: "optimizer",
-                message: e.to_string(),
-            })
+        self.optimizer.validate_as_field()
     }
 }
 

@@ -64,6 +64,15 @@ impl OptimizerConfig {
         min_lr + 0.5 * (self.lr - min_lr) * (1.0 + (std::f64::consts::PI * progress).cos())
     }
 
+    /// `validate` for a configuration that holds this one: the error names the field
+    /// `optimizer` (its message names the optimiser's own field).
+    pub fn validate_as_field(&self) -> Result<()> {
+        self.validate().map_err(|e| PolicyError::InvalidConfig {
+            field: "optimizer",
+            message: e.to_string(),
+        })
+    }
+
     pub fn validate(&self) -> Result<()> {
         let bad = |field: &'static str, message: String| {
             Err(PolicyError::InvalidConfig { field, message })

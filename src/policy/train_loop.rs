@@ -61,12 +61,7 @@ impl TrainConfig {
                 });
             }
         }
-        self.optimizer
-            .validate()
-            .map_err(|e| PolicyError::InvalidConfig {
-                field: "optimizer",
-                message: e.to_string(),
-            })
+        self.optimizer.validate_as_field()
     }
 }
 
