@@ -63,6 +63,60 @@ pub fn load_recipe(
     options: &LoadOptions,
 ) -> Result<RecipeSpec, Diagnostic> {
     let (mut table, file) = load_with_extends(sources, path, referenced_at)?;
+    check_top_level_keys(sources, &table)?;
+    let description = match table.get("description") {
+        Some(entry) => Some(expect_string(sources, &entry.item, "description")?.to_string()),
+        None => None,
+    };
+    let mut params = take_table(sources, &mut table, "params")?;
+    let mut nodes_table = take_table(sources, &mut table, "node")?;
+    let mut scale = load_scale(sources, path, options.scale.as_deref())?;
+
+    for o in &options.overrides {
+        match o.target() {
+            Target::Param => override_param(sources, &mut params, o)?,
+            Target::Scale => override_scale(sources, scale.as_mut(), o)?,
+            Target::Node => override_node_field(sources, &mut nodes_table, o)?,
+        }
+    }
+
+    let mut namespace = params;
+    if let Some(scale) = scale {
+        let start = Span {
+            file,
+            start: 0,
+            end: 0,
+        };
+        namespace.entries.insert(
+            "scale".to_string(),
+            Entry {
+                key_span: start,
+                item: Item {
+                    value: Value::Table(scale),
+                    span: start,
+                },
+            },
+        );
+    }
+    let namespace = resolve_namespace(sources, &namespace)?;
+
+    let mut nodes = BTreeMap::new();
+    for (name, entry) in &nodes_table.entries {
+        let node = resolve_node(sources, &namespace, name, entry)?;
+        nodes.insert(name.clone(), node);
+    }
+    check_inputs_defined(sources, &nodes)?;
+    Ok(RecipeSpec {
+        file,
+        path: path.to_path_buf(),
+        description,
+        params: namespace,
+        nodes,
+    })
+}
+
+/// Every top-level key of a recipe is one of [`RECIPE_KEYS`].
+fn check_top_level_keys(sources: &Sources, table: &Table) -> Result<(), Diagnostic> {
     for (key, entry) in &table.entries {
         if !RECIPE_KEYS.contains(&key.as_str()) {
             return Err(Diagnostic::at(
@@ -78,107 +132,89 @@ pub fn load_recipe(
             })));
         }
     }
-    let description = match table.get("description") {
-        Some(entry) => Some(expect_string(sources, &entry.item, "description")?.to_string()),
-        None => None,
+    Ok(())
+}
+
+/// Applies `--set NAME=…` to an existing parameter (a typo never adds one).
+fn override_param(sources: &Sources, params: &mut Table, o: &Override) -> Result<(), Diagnostic> {
+    if params.get_path(&o.path).is_none() {
+        let hint = did_you_mean(&o.path[0], params.keys());
+        return Err(Diagnostic::at(
+            sources,
+            o.path_span,
+            format!("the recipe has no parameter `{}`", o.dotted()),
+        )
+        .with_optional_hint(hint.or_else(|| {
+            Some(format!(
+                "parameters of this recipe: {}",
+                params.keys().collect::<Vec<_>>().join(", ")
+            ))
+        })));
+    }
+    set_path(params, &o.path, o.path_span, o.item.clone());
+    Ok(())
+}
+
+/// Applies `--set scale.NAME=…` to an existing value of the loaded scale profile.
+fn override_scale(
+    sources: &Sources,
+    scale: Option<&mut Table>,
+    o: &Override,
+) -> Result<(), Diagnostic> {
+    let Some(scale_table) = scale else {
+        return Err(Diagnostic::at(
+            sources,
+            o.path_span,
+            "no scale profile is loaded to override",
+        ));
     };
-    let mut params = take_table(sources, &mut table, "params")?;
-    let mut nodes_table = take_table(sources, &mut table, "node")?;
-    let mut scale = load_scale(sources, path, options.scale.as_deref())?;
-
-    for o in &options.overrides {
-        match o.target() {
-            Target::Param => {
-                if params.get_path(&o.path).is_none() {
-                    let hint = did_you_mean(&o.path[0], params.keys());
-                    return Err(Diagnostic::at(
-                        sources,
-                        o.path_span,
-                        format!("the recipe has no parameter `{}`", o.dotted()),
-                    )
-                    .with_optional_hint(hint.or_else(|| {
-                        Some(format!(
-                            "parameters of this recipe: {}",
-                            params.keys().collect::<Vec<_>>().join(", ")
-                        ))
-                    })));
-                }
-                set_path(&mut params, &o.path, o.path_span, o.item.clone());
-            }
-            Target::Scale => {
-                let Some(scale_table) = scale.as_mut() else {
-                    return Err(Diagnostic::at(
-                        sources,
-                        o.path_span,
-                        "no scale profile is loaded to override",
-                    ));
-                };
-                if scale_table.get_path(&o.path[1..]).is_none() {
-                    let hint = o
-                        .path
-                        .get(1)
-                        .and_then(|p| did_you_mean(p, scale_table.keys()));
-                    return Err(Diagnostic::at(
-                        sources,
-                        o.path_span,
-                        format!("the scale profile has no value `{}`", o.dotted()),
-                    )
-                    .with_optional_hint(hint));
-                }
-                set_path(scale_table, &o.path[1..], o.path_span, o.item.clone());
-            }
-            Target::Node => {
-                let name = o.path.get(1).cloned().unwrap_or_default();
-                if o.path.len() < 3 || nodes_table.get(&name).is_none() {
-                    let hint = did_you_mean(&name, nodes_table.keys());
-                    return Err(Diagnostic::at(
-                        sources,
-                        o.path_span,
-                        format!("`{}` names no field of a node of this recipe", o.dotted()),
-                    )
-                    .with_optional_hint(
-                        hint.map(|h| format!("{h} (write `node.NAME.FIELD=value`)")),
-                    ));
-                }
-                if !set_path(&mut nodes_table, &o.path[1..], o.path_span, o.item.clone()) {
-                    return Err(Diagnostic::at(
-                        sources,
-                        o.path_span,
-                        format!("`{}` goes through a value that is not a table", o.dotted()),
-                    ));
-                }
-            }
-        }
+    if scale_table.get_path(&o.path[1..]).is_none() {
+        let hint = o
+            .path
+            .get(1)
+            .and_then(|p| did_you_mean(p, scale_table.keys()));
+        return Err(Diagnostic::at(
+            sources,
+            o.path_span,
+            format!("the scale profile has no value `{}`", o.dotted()),
+        )
+        .with_optional_hint(hint));
     }
+    set_path(scale_table, &o.path[1..], o.path_span, o.item.clone());
+    Ok(())
+}
 
-    let mut namespace = params;
-    if let Some(scale) = scale {
-        namespace.entries.insert(
-            "scale".to_string(),
-            Entry {
-                key_span: Span {
-                    file,
-                    start: 0,
-                    end: 0,
-                },
-                item: Item {
-                    value: Value::Table(scale),
-                    span: Span {
-                        file,
-                        start: 0,
-                        end: 0,
-                    },
-                },
-            },
-        );
+/// Applies `--set node.NAME.FIELD=…` to a field of an existing node.
+fn override_node_field(
+    sources: &Sources,
+    nodes_table: &mut Table,
+    o: &Override,
+) -> Result<(), Diagnostic> {
+    let name = o.path.get(1).cloned().unwrap_or_default();
+    if o.path.len() < 3 || nodes_table.get(&name).is_none() {
+        let hint = did_you_mean(&name, nodes_table.keys());
+        return Err(Diagnostic::at(
+            sources,
+            o.path_span,
+            format!("`{}` names no field of a node of this recipe", o.dotted()),
+        )
+        .with_optional_hint(hint.map(|h| format!("{h} (write `node.NAME.FIELD=value`)"))));
     }
-    let namespace = resolve_namespace(sources, &namespace)?;
+    if !set_path(nodes_table, &o.path[1..], o.path_span, o.item.clone()) {
+        return Err(Diagnostic::at(
+            sources,
+            o.path_span,
+            format!("`{}` goes through a value that is not a table", o.dotted()),
+        ));
+    }
+    Ok(())
+}
 
-    let mut nodes = BTreeMap::new();
-    for (name, entry) in &nodes_table.entries {
-        let node = resolve_node(sources, &namespace, name, entry)?;
-        nodes.insert(name.clone(), node);
-    }
+/// Every node's inputs come from nodes of the recipe.
+fn check_inputs_defined(
+    sources: &Sources,
+    nodes: &BTreeMap<String, NodeSpec>,
+) -> Result<(), Diagnostic> {
     for node in nodes.values() {
         for input in node.inputs.values() {
             if !nodes.contains_key(&input.node) {
@@ -194,13 +230,7 @@ pub fn load_recipe(
             }
         }
     }
-    Ok(RecipeSpec {
-        file,
-        path: path.to_path_buf(),
-        description,
-        params: namespace,
-        nodes,
-    })
+    Ok(())
 }
 
 /// Loads the scale profile, or `None` when the recipe is outside a project with scales.

@@ -4,13 +4,16 @@
 
 use super::compose::read_file;
 use super::diagnostic::Diagnostic;
-use super::model::{CellFormat, TableFile};
+use super::model::{CellFormat, RowFile, TableFile};
 use super::overrides::Override;
 use super::recipe_file::{LoadOptions, RecipeSpec, load_recipe};
 use super::sources::{FileId, Sources, Span};
 use super::suggestion::did_you_mean;
-use super::value::{Item, PathStep, Table, Value, path_steps};
+use super::value::{Entry, Item, PathStep, Table, Value, path_steps};
+use replicates::replicate_combinations;
 use std::path::{Path, PathBuf};
+
+mod replicates;
 
 /// A resolved table.
 #[derive(Clone, Debug)]
@@ -108,8 +111,118 @@ pub fn load_table(
         .or(typed.scale.clone())
         .unwrap_or_else(|| super::project::DEFAULT_SCALE.to_string());
 
+    check_column_kinds(sources, &table, &typed, whole.span)?;
+    let columns = resolve_columns(sources, &table, &typed, whole.span)?;
+    let replicates = replicate_combinations(sources, path, &table, &typed, &scale, cli_overrides)?;
+    let row_tables = written_rows(sources, &table, &typed, whole.span)?;
+    let context = TableContext {
+        typed: &typed,
+        columns,
+        replicates,
+        scale,
+        cli_overrides,
+        base_dir: path.parent().unwrap_or(Path::new(".")).to_path_buf(),
+        table_cell: required(sources, &table, "cell", whole.span)?.item.clone(),
+        file_start: whole.span,
+    };
+    let mut rows: Vec<RowSpec> = Vec::new();
+    for (row_file, row_table) in typed.row.iter().zip(&row_tables) {
+        let row = resolve_row(sources, &context, row_file, row_table, &rows)?;
+        rows.push(row);
+    }
+    check_delta_references(sources, &table, &typed, &row_tables, &rows, whole.span)?;
+    let TableContext { scale, columns, .. } = context;
+    Ok(TableSpec {
+        file,
+        path: path.to_path_buf(),
+        title: typed.title,
+        description: typed.description,
+        scale,
+        column_param: columns.param,
+        column_labels: columns.labels,
+        column_templates: typed.column.iter().map(|c| c.value.clone()).collect(),
+        format: typed.format,
+        rows,
+        reduce: typed.reduce,
+        figure: typed.figure,
+    })
+}
+
+/// The columns of a table: the parameter `columns` sets and its values (one column each), or
+/// the `[[column]]` entries; one label per column.
+struct Columns<'a> {
+    param: Option<String>,
+    values: Vec<Item>,
+    /// The written `[[column]]`s, in order (empty with `columns`).
+    entries: Vec<&'a Item>,
+    labels: Vec<String>,
+    /// At least one: a table without columns has the single column "value".
+    count: usize,
+}
+
+/// What every cell of a table shares while its rows are instantiated.
+struct TableContext<'a, 'c> {
+    typed: &'a TableFile,
+    columns: Columns<'c>,
+    /// The replicate combinations (one empty combination without replicates).
+    replicates: Vec<Vec<(String, Item)>>,
+    scale: String,
+    cli_overrides: &'a [Override],
+    /// The directory row recipes are relative to.
+    base_dir: PathBuf,
+    /// The table's `cell`, as written.
+    table_cell: Item,
+    /// The start of the table file, where a missing key is reported.
+    file_start: Span,
+}
+
+/// The entry of a key serde has already required or seen (`cell`, `row`, a row's `label`, a
+/// `format` that sets something): should it be missing after all, the error serde would have
+/// given, at `span`.
+fn required<'a>(
+    sources: &Sources,
+    table: &'a Table,
+    key: &str,
+    span: Span,
+) -> Result<&'a Entry, Diagnostic> {
+    table
+        .get(key)
+        .ok_or_else(|| Diagnostic::at(sources, span, format!("missing field `{key}`")))
+}
+
+/// The written tables of the rows, one per typed row (serde has checked that `row` is an
+/// array of tables).
+fn written_rows<'a>(
+    sources: &Sources,
+    table: &'a Table,
+    typed: &TableFile,
+    file_start: Span,
+) -> Result<Vec<&'a Table>, Diagnostic> {
+    let entry = required(sources, table, "row", file_start)?;
+    let tables: Option<Vec<&Table>> = match &entry.item.value {
+        Value::Array(items) => items.iter().map(|item| item.value.as_table()).collect(),
+        _ => None,
+    };
+    match tables {
+        Some(tables) if tables.len() == typed.row.len() => Ok(tables),
+        _ => Err(Diagnostic::at(
+            sources,
+            entry.item.span,
+            "`row` must be an array of tables",
+        )),
+    }
+}
+
+/// Refuses the mixes of column kinds: `columns` setting several parameters, `columns`
+/// together with `[[column]]`s, and the labels or averages that only `columns` have.
+fn check_column_kinds(
+    sources: &Sources,
+    table: &Table,
+    typed: &TableFile,
+    file_start: Span,
+) -> Result<(), Diagnostic> {
     if typed.columns.len() > 1 {
-        let entry = table.get("columns").expect("columns exist");
+        let entry = required(sources, table, "columns", file_start)?;
         return Err(Diagnostic::at(
             sources,
             entry.item.span,
@@ -117,265 +230,351 @@ pub fn load_table(
         )
         .with_hint("make the other parameter a row's `set`, or split the table"));
     }
-    if !typed.column.is_empty() {
-        if let Some(entry) = table.get("columns") {
-            return Err(Diagnostic::at(
-                sources,
-                entry.item.span,
-                "a table has either `columns` (values of one parameter) or `[[column]]`s, not both",
-            )
-            .with_hint("make the parameter a row's `set`"));
-        }
-        for field in ["column_labels"] {
-            if let Some(entry) = table.get(field) {
-                return Err(Diagnostic::at(
-                    sources,
-                    entry.item.span,
-                    "with `[[column]]`s each column has its own `label`",
-                ));
-            }
-        }
-        if typed.format.mean || typed.format.delta_vs.is_some() {
-            let entry = table.get("format").expect("format was read");
-            return Err(Diagnostic::at(
-                sources,
-                entry.item.span,
-                "`mean` and `delta_vs` average over columns of one measurement; `[[column]]`s measure different things",
-            ));
-        }
+    if typed.column.is_empty() {
+        return Ok(());
     }
-    let column_entries: Vec<&Item> = match table.get("column").map(|e| &e.item.value) {
+    if let Some(entry) = table.get("columns") {
+        return Err(Diagnostic::at(
+            sources,
+            entry.item.span,
+            "a table has either `columns` (values of one parameter) or `[[column]]`s, not both",
+        )
+        .with_hint("make the parameter a row's `set`"));
+    }
+    if let Some(entry) = table.get("column_labels") {
+        return Err(Diagnostic::at(
+            sources,
+            entry.item.span,
+            "with `[[column]]`s each column has its own `label`",
+        ));
+    }
+    if typed.format.mean || typed.format.delta_vs.is_some() {
+        let entry = required(sources, table, "format", file_start)?;
+        return Err(Diagnostic::at(
+            sources,
+            entry.item.span,
+            "`mean` and `delta_vs` average over columns of one measurement; `[[column]]`s measure different things",
+        ));
+    }
+    Ok(())
+}
+
+/// The table's columns: the parameter and values of `columns`, or its `[[column]]`s, and
+/// their labels.
+fn resolve_columns<'a>(
+    sources: &Sources,
+    table: &'a Table,
+    typed: &TableFile,
+    file_start: Span,
+) -> Result<Columns<'a>, Diagnostic> {
+    let entries: Vec<&Item> = match table.get("column").map(|e| &e.item.value) {
         Some(Value::Array(items)) => items.iter().collect(),
         _ => Vec::new(),
     };
-    let columns_entry = table.get("columns");
-    let (column_param, column_items): (Option<String>, Vec<Item>) =
-        match columns_entry.map(|e| &e.item.value) {
-            Some(Value::Table(columns)) if !columns.entries.is_empty() => {
-                let (param, entry) = columns.entries.iter().next().expect("one column");
-                let Value::Array(items) = &entry.item.value else {
-                    return Err(Diagnostic::at(
-                        sources,
-                        entry.item.span,
-                        "a column parameter takes an array of values",
-                    ));
-                };
-                (Some(param.clone()), items.clone())
-            }
-            _ => (None, Vec::new()),
-        };
-    let column_count = column_items.len().max(typed.column.len()).max(1);
-    let column_labels = match &typed.column_labels {
+    let first_column = match table.get("columns").map(|e| &e.item.value) {
+        Some(Value::Table(columns)) => columns.entries.iter().next(),
+        _ => None,
+    };
+    let (param, values) = match first_column {
+        Some((param, entry)) => {
+            let Value::Array(items) = &entry.item.value else {
+                return Err(Diagnostic::at(
+                    sources,
+                    entry.item.span,
+                    "a column parameter takes an array of values",
+                ));
+            };
+            (Some(param.clone()), items.clone())
+        }
+        None => (None, Vec::new()),
+    };
+    let count = values.len().max(typed.column.len()).max(1);
+    let labels = column_labels(sources, table, typed, &entries, &values, count, file_start)?;
+    Ok(Columns {
+        param,
+        values,
+        entries,
+        labels,
+        count,
+    })
+}
+
+/// One label per column: the `[[column]]`s' own (each once), `column_labels`, or the values.
+fn column_labels(
+    sources: &Sources,
+    table: &Table,
+    typed: &TableFile,
+    entries: &[&Item],
+    values: &[Item],
+    count: usize,
+    file_start: Span,
+) -> Result<Vec<String>, Diagnostic> {
+    Ok(match &typed.column_labels {
         _ if !typed.column.is_empty() => {
             let labels: Vec<String> = typed.column.iter().map(|c| c.label.clone()).collect();
             for (i, label) in labels.iter().enumerate() {
                 if labels[..i].contains(label) {
                     return Err(Diagnostic::at(
                         sources,
-                        field_span(column_entries[i], "label"),
+                        field_span(entries[i], "label"),
                         format!("two columns are labelled `{label}`"),
                     ));
                 }
             }
             labels
         }
-        Some(labels) if labels.len() != column_count => {
-            let entry = table.get("column_labels").expect("present");
+        Some(labels) if labels.len() != count => {
+            let entry = required(sources, table, "column_labels", file_start)?;
             return Err(Diagnostic::at(
                 sources,
                 entry.item.span,
-                format!("{} column labels for {column_count} columns", labels.len()),
+                format!("{} column labels for {count} columns", labels.len()),
             ));
         }
         Some(labels) => labels.clone(),
-        None if column_items.is_empty() => vec!["value".to_string()],
-        None => column_items.iter().map(item_label).collect(),
-    };
+        None if values.is_empty() => vec!["value".to_string()],
+        None => values.iter().map(item_label).collect(),
+    })
+}
 
-    let replicates = replicate_combinations(sources, path, &table, &typed, &scale, cli_overrides)?;
-    let base_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-    let rows_entry = table.get("row").expect("serde checked `row`");
-    let Value::Array(row_items) = &rows_entry.item.value else {
-        unreachable!("serde checked that `row` is an array")
-    };
-    let table_cell = table
-        .get("cell")
-        .expect("serde checked `cell`")
-        .item
-        .clone();
-    let mut rows: Vec<RowSpec> = Vec::new();
-    for (row_index, row_item) in row_items.iter().enumerate() {
-        let row_file = &typed.row[row_index];
-        let Value::Table(row_table) = &row_item.value else {
-            unreachable!("serde checked rows")
-        };
-        let label_span = row_table.get("label").expect("label").item.span;
-        if let Some(previous) = rows.iter().find(|r| r.label == row_file.label) {
-            return Err(Diagnostic::at(
-                sources,
-                label_span,
-                format!("two rows are labelled `{}`", row_file.label),
-            )
-            .with_note(sources, previous.label_span, "the first one is here"));
-        }
-        let recipe_span = row_table.get("recipe").expect("recipe").item.span;
-        let cell_item = row_table
-            .get("cell")
-            .map(|e| e.item.clone())
-            .unwrap_or_else(|| table_cell.clone());
-        let mut column_cells = Vec::new();
-        for column in 0..column_count {
-            // A `[[column]]`'s own `cell` wins over the row's and the table's.
-            let own = column_entries
-                .get(column)
-                .and_then(|entry| entry.value.as_table())
-                .and_then(|t| t.get("cell"))
-                .map(|e| e.item.clone());
-            let item = own.unwrap_or_else(|| cell_item.clone());
-            let (node, output) = split_cell(sources, &item)?;
-            column_cells.push((item, node, output));
-        }
-        let absent_entry = row_table.get("absent");
-        for (i, label) in row_file.absent.iter().enumerate() {
-            if !typed.column.iter().any(|c| &c.label == label) {
-                let span = match absent_entry.map(|e| &e.item.value) {
-                    Some(Value::Array(items)) => items[i].span,
-                    _ => label_span,
-                };
-                return Err(Diagnostic::at(
-                    sources,
-                    span,
-                    format!("`absent` names `{label}`, which is no `[[column]]`'s label"),
-                )
-                .with_optional_hint(did_you_mean(
-                    label,
-                    typed.column.iter().map(|c| c.label.as_str()),
-                )));
-            }
-        }
-        let mut row_overrides = Vec::new();
-        if let Some(set) = row_table.get("set")
-            && let Value::Table(set_table) = &set.item.value
-        {
-            flatten_overrides(set_table, &mut Vec::new(), &mut row_overrides);
-        }
-        let mut cells = Vec::new();
-        for column in 0..column_count {
-            let mut overrides = row_overrides.clone();
-            if let (Some(param), Some(item)) = (&column_param, column_items.get(column)) {
-                overrides.push(Override {
-                    path: param.split('.').map(str::to_string).collect(),
-                    path_span: item.span,
-                    item: item.clone(),
-                });
-            }
-            let mut instances = Vec::new();
-            for combination in &replicates {
-                let mut overrides = overrides.clone();
-                let mut assignment = serde_json::Map::new();
-                for (param, item) in combination {
-                    overrides.push(Override {
-                        path: param.split('.').map(str::to_string).collect(),
-                        path_span: item.span,
-                        item: item.clone(),
-                    });
-                    let value = item
-                        .to_json()
-                        .map_err(|e| Diagnostic::at(sources, e.span, e.message))?;
-                    assignment.insert(param.clone(), value);
-                }
-                overrides.extend(cli_overrides.iter().cloned());
-                let options = LoadOptions {
-                    scale: Some(scale.clone()),
-                    overrides: overrides.clone(),
-                };
-                let recipe = load_recipe(
-                    sources,
-                    &base_dir.join(&row_file.recipe),
-                    Some(recipe_span),
-                    &options,
-                )?;
-                instances.push(Replicate {
-                    assignment,
-                    recipe,
-                    overrides,
-                });
-            }
-            let recipe = &instances[0].recipe;
-            let (cell_item, node, output) = &column_cells[column];
-            let absent = row_file.absent.contains(&column_labels[column]);
-            if !absent && !recipe.nodes.contains_key(node) {
-                let mut diagnostic = Diagnostic::at(
-                    sources,
-                    cell_item.span,
-                    format!(
-                        "the cell node `{node}` is not a node of `{}`",
-                        row_file.recipe
-                    ),
-                )
-                .with_optional_hint(did_you_mean(node, recipe.nodes.keys().map(String::as_str)));
-                if !typed.column.is_empty() {
-                    diagnostic = diagnostic.with_note(
-                        sources,
-                        label_span,
-                        format!(
-                            "if row `{}` has nothing to show in `{}`, list it in the row's `absent = [\"{}\"]`",
-                            row_file.label, column_labels[column], column_labels[column]
-                        ),
-                    );
-                }
-                return Err(diagnostic);
-            }
-            cells.push(CellSpec {
-                replicates: instances,
-                node: node.clone(),
-                output: output.clone(),
-                span: cell_item.span,
-                absent,
-            });
-        }
-        rows.push(RowSpec {
-            label: row_file.label.clone(),
+/// One row resolved: its label checked against the rows before it, its cells' nodes and
+/// `absent` labels checked, one cell per column.
+fn resolve_row(
+    sources: &mut Sources,
+    context: &TableContext<'_, '_>,
+    row_file: &RowFile,
+    row_table: &Table,
+    rows: &[RowSpec],
+) -> Result<RowSpec, Diagnostic> {
+    let file_start = context.file_start;
+    let label_span = required(sources, row_table, "label", file_start)?.item.span;
+    if let Some(previous) = rows.iter().find(|r| r.label == row_file.label) {
+        return Err(Diagnostic::at(
+            sources,
             label_span,
-            delta_vs: row_file.delta_vs.clone(),
-            cells,
+            format!("two rows are labelled `{}`", row_file.label),
+        )
+        .with_note(sources, previous.label_span, "the first one is here"));
+    }
+    let recipe_span = required(sources, row_table, "recipe", file_start)?
+        .item
+        .span;
+    let column_cells = row_cell_references(sources, context, row_table)?;
+    check_absent_labels(sources, context.typed, row_file, row_table, label_span)?;
+    let mut row_overrides = Vec::new();
+    if let Some(set) = row_table.get("set")
+        && let Value::Table(set_table) = &set.item.value
+    {
+        flatten_overrides(set_table, &mut Vec::new(), &mut row_overrides);
+    }
+    let mut cells = Vec::new();
+    for (column, (cell_item, node, output)) in column_cells.into_iter().enumerate() {
+        let mut overrides = row_overrides.clone();
+        if let (Some(param), Some(item)) =
+            (&context.columns.param, context.columns.values.get(column))
+        {
+            overrides.push(parameter_override(param, item));
+        }
+        let instances =
+            instantiate_replicates(sources, context, row_file, recipe_span, &overrides)?;
+        let absent = row_file.absent.contains(&context.columns.labels[column]);
+        if !absent && !instances[0].recipe.nodes.contains_key(&node) {
+            return Err(missing_cell_node(
+                sources,
+                context,
+                row_file,
+                &instances[0].recipe,
+                (&cell_item, &node),
+                (column, label_span),
+            ));
+        }
+        cells.push(CellSpec {
+            replicates: instances,
+            node,
+            output,
+            span: cell_item.span,
+            absent,
         });
     }
+    Ok(RowSpec {
+        label: row_file.label.clone(),
+        label_span,
+        delta_vs: row_file.delta_vs.clone(),
+        cells,
+    })
+}
+
+/// Per column, the cell reference that applies to the row and its `node.output`: a
+/// `[[column]]`'s own `cell` wins over the row's, the row's over the table's.
+fn row_cell_references(
+    sources: &Sources,
+    context: &TableContext<'_, '_>,
+    row_table: &Table,
+) -> Result<Vec<(Item, String, String)>, Diagnostic> {
+    let cell_item = row_table
+        .get("cell")
+        .map(|e| e.item.clone())
+        .unwrap_or_else(|| context.table_cell.clone());
+    let mut column_cells = Vec::new();
+    for column in 0..context.columns.count {
+        let own = context
+            .columns
+            .entries
+            .get(column)
+            .and_then(|entry| entry.value.as_table())
+            .and_then(|t| t.get("cell"))
+            .map(|e| e.item.clone());
+        let item = own.unwrap_or_else(|| cell_item.clone());
+        let (node, output) = split_cell(sources, &item)?;
+        column_cells.push((item, node, output));
+    }
+    Ok(column_cells)
+}
+
+/// Every label a row's `absent` lists is a `[[column]]`'s.
+fn check_absent_labels(
+    sources: &Sources,
+    typed: &TableFile,
+    row_file: &RowFile,
+    row_table: &Table,
+    label_span: Span,
+) -> Result<(), Diagnostic> {
+    let absent_entry = row_table.get("absent");
+    for (i, label) in row_file.absent.iter().enumerate() {
+        if !typed.column.iter().any(|c| &c.label == label) {
+            let span = match absent_entry.map(|e| &e.item.value) {
+                Some(Value::Array(items)) => items[i].span,
+                _ => label_span,
+            };
+            return Err(Diagnostic::at(
+                sources,
+                span,
+                format!("`absent` names `{label}`, which is no `[[column]]`'s label"),
+            )
+            .with_optional_hint(did_you_mean(
+                label,
+                typed.column.iter().map(|c| c.label.as_str()),
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// The override that sets the dotted parameter `param` to `item`.
+fn parameter_override(param: &str, item: &Item) -> Override {
+    Override {
+        path: param.split('.').map(str::to_string).collect(),
+        path_span: item.span,
+        item: item.clone(),
+    }
+}
+
+/// One instance of the row's recipe per replicate combination, with the row's and the
+/// column's `overrides`, then the replicate's, then the command line's.
+fn instantiate_replicates(
+    sources: &mut Sources,
+    context: &TableContext<'_, '_>,
+    row_file: &RowFile,
+    recipe_span: Span,
+    overrides: &[Override],
+) -> Result<Vec<Replicate>, Diagnostic> {
+    let mut instances = Vec::new();
+    for combination in &context.replicates {
+        let mut overrides = overrides.to_vec();
+        let mut assignment = serde_json::Map::new();
+        for (param, item) in combination {
+            overrides.push(parameter_override(param, item));
+            let value = item
+                .to_json()
+                .map_err(|e| Diagnostic::at(sources, e.span, e.message))?;
+            assignment.insert(param.clone(), value);
+        }
+        overrides.extend(context.cli_overrides.iter().cloned());
+        let options = LoadOptions {
+            scale: Some(context.scale.clone()),
+            overrides: overrides.clone(),
+        };
+        let recipe = load_recipe(
+            sources,
+            &context.base_dir.join(&row_file.recipe),
+            Some(recipe_span),
+            &options,
+        )?;
+        instances.push(Replicate {
+            assignment,
+            recipe,
+            overrides,
+        });
+    }
+    Ok(instances)
+}
+
+/// A cell node that is no node of the row's recipe; with `[[column]]`s, a note on listing
+/// the column in the row's `absent`.
+fn missing_cell_node(
+    sources: &Sources,
+    context: &TableContext<'_, '_>,
+    row_file: &RowFile,
+    recipe: &RecipeSpec,
+    (cell_item, node): (&Item, &str),
+    (column, label_span): (usize, Span),
+) -> Diagnostic {
+    let diagnostic = Diagnostic::at(
+        sources,
+        cell_item.span,
+        format!(
+            "the cell node `{node}` is not a node of `{}`",
+            row_file.recipe
+        ),
+    )
+    .with_optional_hint(did_you_mean(node, recipe.nodes.keys().map(String::as_str)));
+    if context.typed.column.is_empty() {
+        return diagnostic;
+    }
+    let label = &context.columns.labels[column];
+    diagnostic.with_note(
+        sources,
+        label_span,
+        format!(
+            "if row `{}` has nothing to show in `{label}`, list it in the row's `absent = [\"{label}\"]`",
+            row_file.label
+        ),
+    )
+}
+
+/// The table's `format.delta_vs` and every row's `delta_vs` name a row.
+fn check_delta_references(
+    sources: &Sources,
+    table: &Table,
+    typed: &TableFile,
+    row_tables: &[&Table],
+    rows: &[RowSpec],
+    file_start: Span,
+) -> Result<(), Diagnostic> {
     if let Some(reference) = &typed.format.delta_vs
         && !rows.iter().any(|r| &r.label == reference)
     {
-        let span = table
-            .get_path(&["format".to_string(), "delta_vs".to_string()])
-            .map(|e| e.item.span)
-            .expect("present");
-        return Err(unknown_row(sources, span, reference, &rows));
+        let format = required(sources, table, "format", file_start)?;
+        let span = format
+            .item
+            .value
+            .as_table()
+            .and_then(|t| t.get("delta_vs"))
+            .map_or(format.item.span, |e| e.item.span);
+        return Err(unknown_row(sources, span, reference, rows));
     }
-    for (row_index, row) in rows.iter().enumerate() {
+    for (row_table, row) in row_tables.iter().zip(rows) {
         let Some(reference) = &row.delta_vs else {
             continue;
         };
         if !rows.iter().any(|r| &r.label == reference) {
-            let row_table = row_items[row_index].value.as_table();
             let span = row_table
-                .and_then(|t| t.get("delta_vs"))
+                .get("delta_vs")
                 .map_or(row.label_span, |e| e.item.span);
-            return Err(unknown_row(sources, span, reference, &rows));
+            return Err(unknown_row(sources, span, reference, rows));
         }
     }
-    Ok(TableSpec {
-        file,
-        path: path.to_path_buf(),
-        title: typed.title,
-        description: typed.description,
-        scale,
-        column_param,
-        column_labels,
-        column_templates: typed.column.iter().map(|c| c.value.clone()).collect(),
-        format: typed.format,
-        rows,
-        reduce: typed.reduce,
-        figure: typed.figure,
-    })
+    Ok(())
 }
 
 /// A `delta_vs` (the table's or a row's) that names no row.
@@ -389,119 +588,6 @@ fn unknown_row(sources: &Sources, span: Span, reference: &str, rows: &[RowSpec])
         reference,
         rows.iter().map(|r| r.label.as_str()),
     ))
-}
-
-/// Every combination of the table's replicate values, parameters in name order (one empty
-/// combination without replicates). A list is written in the table or named in the scale
-/// profile as `"${scale.NAME}"` (a `--set scale.NAME=[…]` wins over the profile).
-fn replicate_combinations(
-    sources: &mut Sources,
-    path: &Path,
-    table: &Table,
-    typed: &TableFile,
-    scale: &str,
-    cli_overrides: &[Override],
-) -> Result<Vec<Vec<(String, Item)>>, Diagnostic> {
-    let Some(entry) = table.get("replicates") else {
-        return Ok(vec![Vec::new()]);
-    };
-    let Some(replicates) = entry.item.value.as_table() else {
-        return Err(Diagnostic::at(
-            sources,
-            entry.item.span,
-            "`replicates` maps parameters to lists of values",
-        )
-        .with_hint("write for example `replicates = { train_seed = [0, 1, 2] }`"));
-    };
-    if typed.reduce.is_none() {
-        return Err(Diagnostic::at(
-            sources,
-            entry.key_span,
-            "`replicates` needs a `reduce` op that combines them into the cell",
-        )
-        .with_hint("add `reduce = \"reduce.success\"` (pools `eval.trials` into a success cell)"));
-    }
-    let mut scale_table: Option<Table> = None;
-    let mut combinations: Vec<Vec<(String, Item)>> = vec![Vec::new()];
-    for (param, entry) in &replicates.entries {
-        let values: Vec<Item> = match &entry.item.value {
-            Value::Array(items) => items.clone(),
-            Value::String(text) => {
-                let Some(name) = text
-                    .strip_prefix("${scale.")
-                    .and_then(|rest| rest.strip_suffix('}'))
-                else {
-                    return Err(Diagnostic::at(
-                        sources,
-                        entry.item.span,
-                        format!("replicates of `{param}`: a list, or `\"${{scale.NAME}}\"`"),
-                    ));
-                };
-                let from_cli = cli_overrides
-                    .iter()
-                    .find(|o| o.path.len() == 2 && o.path[0] == "scale" && o.path[1] == name)
-                    .map(|o| o.item.clone());
-                let item = match from_cli {
-                    Some(item) => item,
-                    None => {
-                        if scale_table.is_none() {
-                            scale_table =
-                                super::recipe_file::load_scale(sources, path, Some(scale))?;
-                        }
-                        let found = scale_table.as_ref().and_then(|t| t.get(name));
-                        let Some(found) = found else {
-                            return Err(Diagnostic::at(
-                                sources,
-                                entry.item.span,
-                                format!("the scale profile `{scale}` has no value `{name}`"),
-                            )
-                            .with_optional_hint(
-                                scale_table
-                                    .as_ref()
-                                    .and_then(|t| did_you_mean(name, t.keys())),
-                            ));
-                        };
-                        found.item.clone()
-                    }
-                };
-                match item.value {
-                    Value::Array(items) => items,
-                    _ => {
-                        return Err(Diagnostic::at(
-                            sources,
-                            item.span,
-                            format!("`scale.{name}` must be a list of values of `{param}`"),
-                        ));
-                    }
-                }
-            }
-            _ => {
-                return Err(Diagnostic::at(
-                    sources,
-                    entry.item.span,
-                    format!("replicates of `{param}`: a list, or `\"${{scale.NAME}}\"`"),
-                ));
-            }
-        };
-        if values.is_empty() {
-            return Err(Diagnostic::at(
-                sources,
-                entry.item.span,
-                format!("replicates of `{param}`: the list is empty"),
-            ));
-        }
-        combinations = combinations
-            .into_iter()
-            .flat_map(|prefix| {
-                values.iter().map(move |value| {
-                    let mut next = prefix.clone();
-                    next.push((param.clone(), value.clone()));
-                    next
-                })
-            })
-            .collect();
-    }
-    Ok(combinations)
 }
 
 /// The span of `field` in a table item, or the item's.
