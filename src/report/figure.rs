@@ -8,8 +8,9 @@
 //! to whole pixels in the raster, and nothing depends on the clock, the machine or map order.
 //! Plain data in, text or pixels out: this module knows nothing of recipes or stores.
 
-use super::raster_text::draw_text;
 use crate::image::RgbImage;
+
+mod paint;
 
 /// A figure: a title and panels side by side.
 #[derive(Clone, Debug, PartialEq)]
@@ -224,21 +225,26 @@ fn check(figure: &Figure) -> Result<(), FigureError> {
     Ok(())
 }
 
+/// A title centred over a figure `width` pixels wide, wrapped to fit it, its first line's
+/// baseline at `first_y`: one text per line.
+pub(super) fn title_lines(title: &str, width: f64, first_y: f64) -> Vec<Shape> {
+    wrap(title, width - 16.0, 16.0)
+        .into_iter()
+        .enumerate()
+        .map(|(i, line)| {
+            let y = first_y + TITLE_LINE_HEIGHT * i as f64;
+            Shape::text(width / 2.0, y, line, 16.0, Anchor::Middle)
+        })
+        .collect()
+}
+
 /// Lays the figure out.
 pub fn layout(figure: &Figure) -> Result<Layout, FigureError> {
     check(figure)?;
     let width_px = PANEL_WIDTH_PX * figure.panels.len() as u32;
-    let lines = wrap(&figure.title, f64::from(width_px) - 16.0, 16.0);
+    let mut shapes = title_lines(&figure.title, f64::from(width_px), 24.0);
     // A title of several lines pushes the panels down.
-    let drop = TITLE_LINE_HEIGHT * (lines.len() - 1) as f64;
-    let mut shapes: Vec<Shape> = lines
-        .into_iter()
-        .enumerate()
-        .map(|(i, line)| {
-            let y = 24.0 + TITLE_LINE_HEIGHT * i as f64;
-            Shape::text(f64::from(width_px) / 2.0, y, line, 16.0, Anchor::Middle)
-        })
-        .collect();
+    let drop = TITLE_LINE_HEIGHT * (shapes.len() - 1) as f64;
     for (p, panel) in figure.panels.iter().enumerate() {
         layout_panel(
             panel,
@@ -254,153 +260,206 @@ pub fn layout(figure: &Figure) -> Result<Layout, FigureError> {
     })
 }
 
-fn layout_panel(panel: &BarChart, left: f64, drop: f64, shapes: &mut Vec<Shape>) {
-    let plot_left = left + MARGIN_LEFT;
-    let plot_right = left + f64::from(PANEL_WIDTH_PX) - MARGIN_RIGHT;
-    let plot_top = drop + TITLE_HEIGHT + MARGIN_TOP;
-    let plot_bottom = drop + f64::from(FIGURE_HEIGHT_PX) - MARGIN_BOTTOM;
-    let bars = panel.groups.iter().flat_map(|g| g.bars.iter());
-    let (mut low, mut high) = (0.0f64, 0.0f64);
-    for bar in bars {
-        let (bottom, top) = bar.extent();
-        low = low.min(bottom.min(bar.value));
-        high = high.max(top.max(bar.value));
-    }
-    if high - low <= 0.0 {
-        high = 1.0;
-    }
-    let step = tick_step(high - low, 5.0);
-    let low = (low / step).floor() * step;
-    let high = (high / step).ceil() * step;
-    let y_of = |v: f64| plot_bottom - (v - low) / (high - low) * (plot_bottom - plot_top);
+/// A panel's plot area (pixels) and its value axis: `low..high`, ticks every `step`, mapped
+/// onto the area's height.
+struct PanelAxes {
+    left: f64,
+    right: f64,
+    top: f64,
+    bottom: f64,
+    low: f64,
+    high: f64,
+    step: f64,
+}
 
-    shapes.push(Shape::Text {
-        x: (plot_left + plot_right) / 2.0,
-        y: drop + TITLE_HEIGHT + 20.0,
-        text: panel.title.clone(),
-        size: 13.0,
-        anchor: Anchor::Middle,
-        vertical: false,
-        rgb: INK,
-    });
-    // Grid lines and ticks.
-    let decimals = tick_decimals(step);
-    let ticks = ((high - low) / step).round() as i64;
-    for i in 0..=ticks {
-        let v = low + step * i as f64;
-        let y = y_of(v);
-        shapes.push(Shape::Line {
-            x1: plot_left,
-            y1: y,
-            x2: plot_right,
-            y2: y,
-            rgb: GRID,
-        });
-        shapes.push(Shape::Text {
-            x: plot_left - 6.0,
-            y: y + 4.0,
-            text: format!("{v:.decimals$}"),
-            size: 11.0,
-            anchor: Anchor::End,
-            vertical: false,
-            rgb: INK,
-        });
+impl PanelAxes {
+    /// The plot area of the panel whose left edge is at `left`, `drop` below the figure's top
+    /// (a title of several lines), and a value range that holds every bar, its whisker and 0,
+    /// widened to whole ticks.
+    fn new(panel: &BarChart, left: f64, drop: f64) -> Self {
+        let bars = panel.groups.iter().flat_map(|g| g.bars.iter());
+        let (mut low, mut high) = (0.0f64, 0.0f64);
+        for bar in bars {
+            let (bottom, top) = bar.extent();
+            low = low.min(bottom.min(bar.value));
+            high = high.max(top.max(bar.value));
+        }
+        if high - low <= 0.0 {
+            high = 1.0;
+        }
+        let step = tick_step(high - low, 5.0);
+        PanelAxes {
+            left: left + MARGIN_LEFT,
+            right: left + f64::from(PANEL_WIDTH_PX) - MARGIN_RIGHT,
+            top: drop + TITLE_HEIGHT + MARGIN_TOP,
+            bottom: drop + f64::from(FIGURE_HEIGHT_PX) - MARGIN_BOTTOM,
+            low: (low / step).floor() * step,
+            high: (high / step).ceil() * step,
+            step,
+        }
     }
-    shapes.push(Shape::Text {
-        x: left + 16.0,
-        y: (plot_top + plot_bottom) / 2.0,
-        text: panel.y_label.clone(),
+
+    /// The pixel row of the value `v`.
+    fn y_of(&self, v: f64) -> f64 {
+        self.bottom - (v - self.low) / (self.high - self.low) * (self.bottom - self.top)
+    }
+}
+
+/// A text read bottom to top, centred on `(x, y)`: a y-axis label.
+pub(super) fn vertical_label(x: f64, y: f64, text: &str) -> Shape {
+    Shape::Text {
+        x,
+        y,
+        text: text.to_string(),
         size: 11.0,
         anchor: Anchor::Middle,
         vertical: true,
         rgb: INK,
-    });
-    // Bars, whiskers, value labels, group labels.
-    let groups = panel.groups.len().max(1) as f64;
-    let group_width = (plot_right - plot_left) / groups;
-    let series = panel.series.len().max(1) as f64;
-    let bar_width = group_width * 0.7 / series;
-    let zero = y_of(0.0);
-    for (g, group) in panel.groups.iter().enumerate() {
-        let group_left = plot_left + group_width * g as f64 + group_width * 0.15;
-        for (s, bar) in group.bars.iter().enumerate() {
-            let x = group_left + bar_width * s as f64;
-            let y = y_of(bar.value);
-            shapes.push(Shape::Rect {
-                x,
-                y: y.min(zero),
-                width: bar_width,
-                height: (zero - y).abs(),
-                rgb: panel.series[s].rgb,
-            });
-            let centre = x + bar_width / 2.0;
-            if let Some((whisker_low, whisker_high)) = bar.whisker {
-                let (top, bottom) = (y_of(whisker_high), y_of(whisker_low));
-                shapes.push(Shape::Line {
-                    x1: centre,
-                    y1: top,
-                    x2: centre,
-                    y2: bottom,
-                    rgb: INK,
-                });
-                for end in [top, bottom] {
-                    shapes.push(Shape::Line {
-                        x1: centre - bar_width / 4.0,
-                        y1: end,
-                        x2: centre + bar_width / 4.0,
-                        y2: end,
-                        rgb: INK,
-                    });
-                }
-            }
-            let label_y = if bar.value >= 0.0 {
-                y_of(bar.extent().1.max(bar.value)) - 4.0
-            } else {
-                y_of(bar.extent().0.min(bar.value)) + 12.0
-            };
-            shapes.push(Shape::Text {
-                x: centre,
-                y: label_y,
-                text: format!("{:.2}", bar.value),
-                size: 9.0,
-                anchor: Anchor::Middle,
-                vertical: false,
-                rgb: INK,
-            });
-        }
-        // A label `a · b` is written on two lines, so that long labels of narrow groups do not
-        // run into each other.
-        for (line, text) in group.label.split(" · ").enumerate() {
-            shapes.push(Shape::Text {
-                x: plot_left + group_width * (g as f64 + 0.5),
-                y: plot_bottom + 14.0 + 12.0 * line as f64,
-                text: text.to_string(),
-                size: 10.0,
-                anchor: Anchor::Middle,
-                vertical: false,
-                rgb: INK,
-            });
-        }
     }
+}
+
+/// One panel: its title, grid and ticks, y label, bars with group labels, axes and legend.
+fn layout_panel(panel: &BarChart, left: f64, drop: f64, shapes: &mut Vec<Shape>) {
+    let axes = PanelAxes::new(panel, left, drop);
+    shapes.push(Shape::text(
+        (axes.left + axes.right) / 2.0,
+        drop + TITLE_HEIGHT + 20.0,
+        &panel.title,
+        13.0,
+        Anchor::Middle,
+    ));
+    push_grid(&axes, shapes);
+    shapes.push(vertical_label(
+        left + 16.0,
+        (axes.top + axes.bottom) / 2.0,
+        &panel.y_label,
+    ));
+    push_bar_groups(panel, &axes, shapes);
     // Axes.
+    let zero = axes.y_of(0.0);
     shapes.push(Shape::Line {
-        x1: plot_left,
+        x1: axes.left,
         y1: zero,
-        x2: plot_right,
+        x2: axes.right,
         y2: zero,
         rgb: INK,
     });
     shapes.push(Shape::Line {
-        x1: plot_left,
-        y1: plot_top,
-        x2: plot_left,
-        y2: plot_bottom,
+        x1: axes.left,
+        y1: axes.top,
+        x2: axes.left,
+        y2: axes.bottom,
         rgb: INK,
     });
-    // Legend: a swatch and a label per series, under the group labels.
+    push_legend(panel, &axes, shapes);
+}
+
+/// A grid line and a tick label at every tick of the value axis.
+fn push_grid(axes: &PanelAxes, shapes: &mut Vec<Shape>) {
+    let decimals = tick_decimals(axes.step);
+    let ticks = ((axes.high - axes.low) / axes.step).round() as i64;
+    for i in 0..=ticks {
+        let v = axes.low + axes.step * i as f64;
+        let y = axes.y_of(v);
+        shapes.push(Shape::Line {
+            x1: axes.left,
+            y1: y,
+            x2: axes.right,
+            y2: y,
+            rgb: GRID,
+        });
+        shapes.push(Shape::text(
+            axes.left - 6.0,
+            y + 4.0,
+            format!("{v:.decimals$}"),
+            11.0,
+            Anchor::End,
+        ));
+    }
+}
+
+/// Each group's bars side by side, then its label under the plot (a label `a · b` on two
+/// lines, so that long labels of narrow groups do not run into each other).
+fn push_bar_groups(panel: &BarChart, axes: &PanelAxes, shapes: &mut Vec<Shape>) {
+    let groups = panel.groups.len().max(1) as f64;
+    let group_width = (axes.right - axes.left) / groups;
+    let series = panel.series.len().max(1) as f64;
+    let bar_width = group_width * 0.7 / series;
+    for (g, group) in panel.groups.iter().enumerate() {
+        let group_left = axes.left + group_width * g as f64 + group_width * 0.15;
+        for (s, bar) in group.bars.iter().enumerate() {
+            let x = group_left + bar_width * s as f64;
+            push_bar(bar, (x, bar_width), panel.series[s].rgb, axes, shapes);
+        }
+        for (line, text) in group.label.split(" · ").enumerate() {
+            shapes.push(Shape::text(
+                axes.left + group_width * (g as f64 + 0.5),
+                axes.bottom + 14.0 + 12.0 * line as f64,
+                text,
+                10.0,
+                Anchor::Middle,
+            ));
+        }
+    }
+}
+
+/// A bar from 0 to its value at `x` (`width` wide), its whisker with end caps, and its value
+/// written above it (below, for a negative one).
+fn push_bar(
+    bar: &Bar,
+    (x, width): (f64, f64),
+    rgb: [u8; 3],
+    axes: &PanelAxes,
+    shapes: &mut Vec<Shape>,
+) {
+    let zero = axes.y_of(0.0);
+    let y = axes.y_of(bar.value);
+    shapes.push(Shape::Rect {
+        x,
+        y: y.min(zero),
+        width,
+        height: (zero - y).abs(),
+        rgb,
+    });
+    let centre = x + width / 2.0;
+    if let Some((whisker_low, whisker_high)) = bar.whisker {
+        let (top, bottom) = (axes.y_of(whisker_high), axes.y_of(whisker_low));
+        shapes.push(Shape::Line {
+            x1: centre,
+            y1: top,
+            x2: centre,
+            y2: bottom,
+            rgb: INK,
+        });
+        for end in [top, bottom] {
+            shapes.push(Shape::Line {
+                x1: centre - width / 4.0,
+                y1: end,
+                x2: centre + width / 4.0,
+                y2: end,
+                rgb: INK,
+            });
+        }
+    }
+    let label_y = if bar.value >= 0.0 {
+        axes.y_of(bar.extent().1.max(bar.value)) - 4.0
+    } else {
+        axes.y_of(bar.extent().0.min(bar.value)) + 12.0
+    };
+    shapes.push(Shape::text(
+        centre,
+        label_y,
+        format!("{:.2}", bar.value),
+        9.0,
+        Anchor::Middle,
+    ));
+}
+
+/// A swatch and a label per series, under the group labels.
+fn push_legend(panel: &BarChart, axes: &PanelAxes, shapes: &mut Vec<Shape>) {
     for (s, entry) in panel.series.iter().enumerate() {
-        let x = plot_left + 110.0 * s as f64;
-        let y = plot_bottom + 42.0;
+        let x = axes.left + 110.0 * s as f64;
+        let y = axes.bottom + 42.0;
         shapes.push(Shape::Rect {
             x,
             y,
@@ -408,151 +467,13 @@ fn layout_panel(panel: &BarChart, left: f64, drop: f64, shapes: &mut Vec<Shape>)
             height: 12.0,
             rgb: entry.rgb,
         });
-        shapes.push(Shape::Text {
-            x: x + 16.0,
-            y: y + 10.0,
-            text: entry.label.clone(),
-            size: 11.0,
-            anchor: Anchor::Start,
-            vertical: false,
-            rgb: INK,
-        });
-    }
-}
-
-fn xml_escape(text: &str) -> String {
-    text.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
-
-fn hex(rgb: [u8; 3]) -> String {
-    format!("#{:02x}{:02x}{:02x}", rgb[0], rgb[1], rgb[2])
-}
-
-impl Layout {
-    /// The shapes as an SVG document.
-    pub fn svg(&self) -> String {
-        let mut out = format!(
-            "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"sans-serif\">\n<rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fill=\"{bg}\"/>\n",
-            w = self.width_px,
-            h = self.height_px,
-            bg = hex(BACKGROUND)
-        );
-        for shape in &self.shapes {
-            match shape {
-                Shape::Rect {
-                    x,
-                    y,
-                    width,
-                    height,
-                    rgb,
-                } => out.push_str(&format!(
-                    "<rect x=\"{x:.2}\" y=\"{y:.2}\" width=\"{width:.2}\" height=\"{height:.2}\" fill=\"{}\"/>\n",
-                    hex(*rgb)
-                )),
-                Shape::Line {
-                    x1,
-                    y1,
-                    x2,
-                    y2,
-                    rgb,
-                } => out.push_str(&format!(
-                    "<line x1=\"{x1:.2}\" y1=\"{y1:.2}\" x2=\"{x2:.2}\" y2=\"{y2:.2}\" stroke=\"{}\" stroke-width=\"1\"/>\n",
-                    hex(*rgb)
-                )),
-                Shape::Text {
-                    x,
-                    y,
-                    text,
-                    size,
-                    anchor,
-                    vertical,
-                    rgb,
-                } => {
-                    let anchor = match anchor {
-                        Anchor::Start => "start",
-                        Anchor::Middle => "middle",
-                        Anchor::End => "end",
-                    };
-                    let turn = if *vertical {
-                        format!(" transform=\"rotate(-90 {x:.2} {y:.2})\"")
-                    } else {
-                        String::new()
-                    };
-                    let fill = if *rgb == INK {
-                        String::new()
-                    } else {
-                        format!(" fill=\"{}\"", hex(*rgb))
-                    };
-                    out.push_str(&format!(
-                        "<text x=\"{x:.2}\" y=\"{y:.2}\" font-size=\"{size}\" text-anchor=\"{anchor}\"{turn}{fill}>{}</text>\n",
-                        xml_escape(text)
-                    ));
-                }
-            }
-        }
-        out.push_str("</svg>\n");
-        out
-    }
-
-    /// The shapes rasterised: rectangles filled, lines one pixel wide, texts in bitmap fonts.
-    pub fn raster(&self) -> RgbImage {
-        let mut image = RgbImage::filled(self.width_px, self.height_px, BACKGROUND);
-        let (w, h) = (i64::from(self.width_px), i64::from(self.height_px));
-        let put = |image: &mut RgbImage, x: i64, y: i64, rgb: [u8; 3]| {
-            if (0..w).contains(&x) && (0..h).contains(&y) {
-                image.set(x as u32, y as u32, rgb);
-            }
-        };
-        for shape in &self.shapes {
-            match shape {
-                Shape::Rect {
-                    x,
-                    y,
-                    width,
-                    height,
-                    rgb,
-                } => {
-                    let (x0, y0) = (x.round() as i64, y.round() as i64);
-                    let (x1, y1) = ((x + width).round() as i64, (y + height).round() as i64);
-                    for py in y0..y1.max(y0 + 1) {
-                        for px in x0..x1 {
-                            put(&mut image, px, py, *rgb);
-                        }
-                    }
-                }
-                Shape::Line {
-                    x1,
-                    y1,
-                    x2,
-                    y2,
-                    rgb,
-                } => {
-                    let steps = (x2 - x1).abs().max((y2 - y1).abs()).ceil().max(1.0) as i64;
-                    for i in 0..=steps {
-                        let t = i as f64 / steps as f64;
-                        put(
-                            &mut image,
-                            (x1 + (x2 - x1) * t).round() as i64,
-                            (y1 + (y2 - y1) * t).round() as i64,
-                            *rgb,
-                        );
-                    }
-                }
-                Shape::Text {
-                    x,
-                    y,
-                    text,
-                    size,
-                    anchor,
-                    vertical,
-                    rgb,
-                } => draw_text(&mut image, *x, *y, text, *size, *anchor, *vertical, *rgb),
-            }
-        }
-        image
+        shapes.push(Shape::text(
+            x + 16.0,
+            y + 10.0,
+            &entry.label,
+            11.0,
+            Anchor::Start,
+        ));
     }
 }
 

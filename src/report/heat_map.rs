@@ -9,7 +9,8 @@
 //! (viridis) or five (RdBu) anchors and interpolated linearly.
 
 use super::figure::{
-    Anchor, BACKGROUND, FigureError, INK, Layout, Shape, tick_decimals, tick_step, wrap,
+    Anchor, BACKGROUND, FigureError, INK, Layout, Shape, tick_decimals, tick_step, title_lines,
+    vertical_label,
 };
 use super::raster_text::text_width;
 
@@ -177,6 +178,21 @@ impl HeatMap {
     /// Lays the heat map out.
     pub fn layout(&self) -> Result<Layout, FigureError> {
         self.check()?;
+        let (geometry, mut shapes) = self.geometry();
+        self.push_cells(&geometry, &mut shapes);
+        self.push_axis_labels(&geometry, &mut shapes);
+        self.push_colour_bar(&geometry, &mut shapes);
+        Ok(Layout {
+            width_px: geometry.width.ceil() as u32,
+            height_px: geometry.height.ceil() as u32,
+            shapes,
+        })
+    }
+
+    /// Where the parts go: cells wide enough for every cell text and column label, row labels
+    /// on the left, the colour bar on the right, the title above (its lines, the shapes
+    /// returned with the geometry).
+    fn geometry(&self) -> (HeatGeometry, Vec<Shape>) {
         let (low, high) = self.ends();
         let texts = self
             .rows
@@ -195,32 +211,44 @@ impl HeatMap {
         let plot_right = plot_left + cell_width * self.columns.len() as f64;
         let step = tick_step(high - low, 4.0);
         let decimals = tick_decimals(step);
-        let first_tick = (low / step).ceil() as i64;
-        let last_tick = (high / step).floor() as i64;
-        let tick_width = (first_tick..=last_tick)
+        let ticks = (low / step).ceil() as i64..=(high / step).floor() as i64;
+        let tick_width = ticks
+            .clone()
             .map(|i| text_width(&format!("{:.decimals$}", step * i as f64), 11.0))
             .fold(0.0, f64::max);
         let bar_left = plot_right + 24.0;
         let width = bar_left + BAR_WIDTH + 6.0 + tick_width + 30.0;
-        let lines = wrap(&self.title, width - 16.0, 16.0);
-        let plot_top = 14.0 + 18.0 * lines.len() as f64 + 10.0;
+        let title = title_lines(&self.title, width, 26.0);
+        let plot_top = 14.0 + 18.0 * title.len() as f64 + 10.0;
         let plot_bottom = plot_top + CELL_HEIGHT * self.rows.len() as f64;
-        let height = plot_bottom + 50.0;
+        let geometry = HeatGeometry {
+            low,
+            high,
+            cell_width,
+            plot_left,
+            plot_right,
+            plot_top,
+            plot_bottom,
+            bar_left,
+            width,
+            height: plot_bottom + 50.0,
+            step,
+            decimals,
+            ticks,
+            tick_width,
+        };
+        (geometry, title)
+    }
 
-        let mut shapes: Vec<Shape> = lines
-            .into_iter()
-            .enumerate()
-            .map(|(i, line)| {
-                Shape::text(
-                    width / 2.0,
-                    26.0 + 18.0 * i as f64,
-                    line,
-                    16.0,
-                    Anchor::Middle,
-                )
-            })
-            .collect();
-        let position = |v: f64| ((v - low) / (high - low)).clamp(0.0, 1.0);
+    /// Each row's label, then its cells: filled by value (grey where missing), their text
+    /// black or white by the fill.
+    fn push_cells(&self, geometry: &HeatGeometry, shapes: &mut Vec<Shape>) {
+        let HeatGeometry {
+            cell_width,
+            plot_left,
+            plot_top,
+            ..
+        } = *geometry;
         for (r, row) in self.rows.iter().enumerate() {
             let top = plot_top + CELL_HEIGHT * r as f64;
             shapes.push(Shape::text(
@@ -234,7 +262,7 @@ impl HeatMap {
                 let left = plot_left + cell_width * c as f64;
                 let fill = cell
                     .value
-                    .map_or(MISSING_FILL, |v| self.scale.colour(position(v)));
+                    .map_or(MISSING_FILL, |v| self.scale.colour(geometry.position(v)));
                 shapes.push(Shape::Rect {
                     x: left,
                     y: top,
@@ -253,6 +281,18 @@ impl HeatMap {
                 });
             }
         }
+    }
+
+    /// The column labels and the x label under the grid, the y label beside the row labels.
+    fn push_axis_labels(&self, geometry: &HeatGeometry, shapes: &mut Vec<Shape>) {
+        let HeatGeometry {
+            cell_width,
+            plot_left,
+            plot_right,
+            plot_top,
+            plot_bottom,
+            ..
+        } = *geometry;
         for (c, label) in self.columns.iter().enumerate() {
             let centre = plot_left + cell_width * (c as f64 + 0.5);
             shapes.push(Shape::text(
@@ -270,16 +310,24 @@ impl HeatMap {
             12.0,
             Anchor::Middle,
         ));
-        shapes.push(Shape::Text {
-            x: 16.0,
-            y: (plot_top + plot_bottom) / 2.0,
-            text: self.y_label.clone(),
-            size: 11.0,
-            anchor: Anchor::Middle,
-            vertical: true,
-            rgb: INK,
-        });
-        // The colour bar, high values on top, with its ticks and label.
+        shapes.push(vertical_label(
+            16.0,
+            (plot_top + plot_bottom) / 2.0,
+            &self.y_label,
+        ));
+    }
+
+    /// The colour bar, high values on top, with its ticks and label.
+    fn push_colour_bar(&self, geometry: &HeatGeometry, shapes: &mut Vec<Shape>) {
+        let HeatGeometry {
+            plot_top,
+            plot_bottom,
+            bar_left,
+            step,
+            decimals,
+            tick_width,
+            ..
+        } = *geometry;
         let strip = (plot_bottom - plot_top) / BAR_STRIPS as f64;
         for i in 0..BAR_STRIPS {
             let t = 1.0 - (i as f64 + 0.5) / BAR_STRIPS as f64;
@@ -291,10 +339,9 @@ impl HeatMap {
                 rgb: self.scale.colour(t),
             });
         }
-        let y_of = |v: f64| plot_bottom - position(v) * (plot_bottom - plot_top);
-        for i in first_tick..=last_tick {
+        for i in geometry.ticks.clone() {
             let v = step * i as f64;
-            let y = y_of(v);
+            let y = plot_bottom - geometry.position(v) * (plot_bottom - plot_top);
             shapes.push(Shape::Line {
                 x1: bar_left + BAR_WIDTH,
                 y1: y,
@@ -310,20 +357,40 @@ impl HeatMap {
                 Anchor::Start,
             ));
         }
-        shapes.push(Shape::Text {
-            x: bar_left + BAR_WIDTH + 6.0 + tick_width + 20.0,
-            y: (plot_top + plot_bottom) / 2.0,
-            text: self.value_label.clone(),
-            size: 11.0,
-            anchor: Anchor::Middle,
-            vertical: true,
-            rgb: INK,
-        });
-        Ok(Layout {
-            width_px: width.ceil() as u32,
-            height_px: height.ceil() as u32,
-            shapes,
-        })
+        shapes.push(vertical_label(
+            bar_left + BAR_WIDTH + 6.0 + tick_width + 20.0,
+            (plot_top + plot_bottom) / 2.0,
+            &self.value_label,
+        ));
+    }
+}
+
+/// Where a heat map's parts go (pixels), and its colour scale's ends and ticks.
+struct HeatGeometry {
+    /// The colour scale's ends.
+    low: f64,
+    high: f64,
+    cell_width: f64,
+    plot_left: f64,
+    plot_right: f64,
+    plot_top: f64,
+    plot_bottom: f64,
+    /// The colour bar's left edge.
+    bar_left: f64,
+    width: f64,
+    height: f64,
+    /// The colour bar's ticks: the multiples `ticks` of `step`, written with `decimals`, the
+    /// widest `tick_width` pixels wide.
+    step: f64,
+    decimals: usize,
+    ticks: std::ops::RangeInclusive<i64>,
+    tick_width: f64,
+}
+
+impl HeatGeometry {
+    /// Where `v` lies on the colour scale, in [0, 1].
+    fn position(&self, v: f64) -> f64 {
+        ((v - self.low) / (self.high - self.low)).clamp(0.0, 1.0)
     }
 }
 

@@ -9,7 +9,9 @@ use super::statistics::{Bootstrap, CellOutcomes, Interval, bootstrap_mean};
 use serde::{Deserialize, Serialize};
 
 mod plot;
+mod writers;
 pub use plot::{FigureKind, TableFigure, figure_layout};
+use writers::{csv, latex, markdown};
 
 /// The field of the mean, the delta and a figure's bars: `format.field`, else the last field
 /// of the table's template (`pieces`).
@@ -368,7 +370,7 @@ fn deltas_by_column(
     row: usize,
     reference: usize,
     name: &str,
-) -> Result<Vec<Option<(f64, Option<Interval>)>>, String> {
+) -> Result<ColumnDeltas, String> {
     let bootstrap = bootstrap_of(&table.format);
     let (this, other) = (&table.rows[row], &table.rows[reference]);
     let value = |row: &RowData, c: usize| -> Result<Option<f64>, String> {
@@ -418,8 +420,75 @@ fn with_interval(value: f64, interval: Interval, decimals: usize, sign: bool) ->
     )
 }
 
+/// A row's delta against its reference row per column (`format.deltas = "columns"`):
+/// `None` where either cell is missing, with the paired interval when `intervals`.
+type ColumnDeltas = Vec<Option<(f64, Option<Interval>)>>;
+
+/// What the rows' summary cells are made of, computed once for the table.
+struct Summaries {
+    /// Each row's reference row for the delta.
+    references: Vec<Option<usize>>,
+    /// Each row's mean over its columns, where the table has a mean or a delta column.
+    means: Vec<Option<f64>>,
+    /// With `format.deltas = "columns"`, each row's reference and deltas where it has one.
+    column_deltas: Option<Vec<Option<(usize, ColumnDeltas)>>>,
+    /// With `intervals`, each row's mean interval and delta interval.
+    intervals: Option<Vec<(Interval, Option<Interval>)>>,
+    /// Decimals of the mean and delta columns.
+    decimals: usize,
+}
+
 /// Renders a table in every format.
 pub fn render(table: &TableData) -> Result<Rendered, String> {
+    let (pieces, column_pieces) = templates(table)?;
+    let summary_field = summary_field(table, &pieces);
+    let decimals = table.format.decimals.unwrap_or(1);
+    let wants_mean = table.format.mean || has_delta(table);
+    let mean_field = summary_field.as_deref().filter(|_| wants_mean);
+    let (mut text_rows, means) = cell_texts_and_means(table, &column_pieces, mean_field)?;
+    let references = references(table)?;
+    check_delta_placement(&table.format)?;
+    let column_deltas = column_deltas(table, &references, summary_field.as_deref())?;
+    for (r, deltas) in column_deltas.iter().flatten().enumerate() {
+        if let Some((_, deltas)) = deltas {
+            text_rows[r] = column_delta_texts(deltas, decimals);
+        }
+    }
+    let intervals = if table.format.intervals && wants_mean {
+        Some(row_intervals(table, &references)?)
+    } else {
+        None
+    };
+    let summaries = Summaries {
+        references,
+        means,
+        column_deltas,
+        intervals,
+        decimals,
+    };
+
+    let header = header(table);
+    let (body, json_rows): (Vec<Vec<String>>, Vec<serde_json::Value>) = text_rows
+        .iter()
+        .enumerate()
+        .map(|(i, text)| render_row(table, &summaries, i, text))
+        .unzip();
+    Ok(Rendered {
+        markdown: markdown(table, &header, &body),
+        csv: csv(&header, &body),
+        latex: latex(table, &header, &body),
+        json: serde_json::json!({
+            "title": table.title,
+            "description": table.description,
+            "columns": header[1..].to_vec(),
+            "rows": json_rows,
+        }),
+    })
+}
+
+/// The table's template (`format.value`, else `{value}`) and each column's (its own, else
+/// the table's), parsed.
+fn templates(table: &TableData) -> Result<(Vec<Piece>, Vec<Vec<Piece>>), String> {
     let template = table
         .format
         .value
@@ -432,10 +501,16 @@ pub fn render(table: &TableData) -> Result<Rendered, String> {
             _ => Ok(pieces.clone()),
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let summary_field = summary_field(table, &pieces);
-    let decimals = table.format.decimals.unwrap_or(1);
-    let wants_mean = table.format.mean || has_delta(table);
+    Ok((pieces, column_pieces))
+}
 
+/// Each row's cells written with their column's template, and its mean of `mean_field` over
+/// the columns (`None` without one).
+fn cell_texts_and_means(
+    table: &TableData,
+    column_pieces: &[Vec<Piece>],
+    mean_field: Option<&str>,
+) -> Result<(Vec<Vec<String>>, Vec<Option<f64>>), String> {
     let mut text_rows: Vec<Vec<String>> = Vec::new();
     let mut means: Vec<Option<f64>> = Vec::new();
     for row in &table.rows {
@@ -450,12 +525,12 @@ pub fn render(table: &TableData) -> Result<Rendered, String> {
         let cells = row
             .cells
             .iter()
-            .zip(&column_pieces)
+            .zip(column_pieces)
             .map(|(c, pieces)| write_cell(pieces, c))
             .collect::<Result<Vec<_>, _>>()?;
         text_rows.push(cells);
-        let mean = match (&summary_field, wants_mean) {
-            (Some(name), true) => {
+        let mean = match mean_field {
+            Some(name) => {
                 let values: Option<Vec<f64>> = row
                     .cells
                     .iter()
@@ -465,45 +540,50 @@ pub fn render(table: &TableData) -> Result<Rendered, String> {
                     .ok_or_else(|| format!("row `{}`: a cell has no number `{name}`", row.label))?;
                 Some(values.iter().sum::<f64>() / values.len().max(1) as f64)
             }
-            _ => None,
+            None => None,
         };
         means.push(mean);
     }
-    let references = references(table)?;
-    check_delta_placement(&table.format)?;
-    let column_deltas = match (&summary_field, table.format.deltas) {
-        (Some(name), DeltaPlacement::Columns) => Some(
-            (0..table.rows.len())
-                .map(|r| {
-                    references[r]
-                        .map(|reference| deltas_by_column(table, r, reference, name))
-                        .transpose()
-                })
-                .collect::<Result<Vec<_>, String>>()?,
-        ),
-        _ => None,
-    };
-    for (r, deltas) in column_deltas.iter().flatten().enumerate() {
-        if let Some(deltas) = deltas {
-            text_rows[r] = deltas
-                .iter()
-                .map(|delta| match delta {
-                    None => MISSING.to_string(),
-                    Some((value, Some(interval))) => {
-                        with_interval(*value, *interval, decimals, true)
-                    }
-                    Some((value, None)) => number(*value, Some(decimals), true),
-                })
-                .collect();
-        }
-    }
+    Ok((text_rows, means))
+}
 
-    let intervals = if table.format.intervals && wants_mean {
-        Some(row_intervals(table, &references)?)
-    } else {
-        None
+/// With `format.deltas = "columns"` and a summary field, each row's reference and its
+/// deltas per column, where it has a reference; `None` otherwise.
+fn column_deltas(
+    table: &TableData,
+    references: &[Option<usize>],
+    summary_field: Option<&str>,
+) -> Result<Option<Vec<Option<(usize, ColumnDeltas)>>>, String> {
+    let (Some(name), DeltaPlacement::Columns) = (summary_field, table.format.deltas) else {
+        return Ok(None);
     };
+    let deltas = (0..table.rows.len())
+        .map(|r| {
+            references[r]
+                .map(|reference| {
+                    deltas_by_column(table, r, reference, name).map(|deltas| (reference, deltas))
+                })
+                .transpose()
+        })
+        .collect::<Result<Vec<_>, String>>()?;
+    Ok(Some(deltas))
+}
 
+/// A row's cells written as its deltas per column, signed.
+fn column_delta_texts(deltas: &ColumnDeltas, decimals: usize) -> Vec<String> {
+    deltas
+        .iter()
+        .map(|delta| match delta {
+            None => MISSING.to_string(),
+            Some((value, Some(interval))) => with_interval(*value, *interval, decimals, true),
+            Some((value, None)) => number(*value, Some(decimals), true),
+        })
+        .collect()
+}
+
+/// The header: an empty corner, the column labels, then "Mean" and the delta's heading
+/// where the table has them.
+fn header(table: &TableData) -> Vec<String> {
     let mut header: Vec<String> = vec![String::new()];
     header.extend(table.column_labels.iter().cloned());
     if table.format.mean {
@@ -517,205 +597,106 @@ pub fn render(table: &TableData) -> Result<Rendered, String> {
             _ => "Δ vs reference".to_string(),
         });
     }
-    let mut body: Vec<Vec<String>> = Vec::new();
-    let mut json_rows = Vec::new();
-    for (i, row) in table.rows.iter().enumerate() {
-        let mut line = vec![row.label.clone()];
-        line.extend(text_rows[i].iter().cloned());
-        let mut json_row = serde_json::json!({
-            "label": row.label,
-            "cells": row.cells,
-            "text": text_rows[i],
-        });
-        if let Some(Some(deltas)) = column_deltas.as_ref().map(|all| &all[i]) {
-            let reference = references[i].expect("deltas only where a reference is");
-            json_row["delta_vs"] = serde_json::json!(table.rows[reference].label);
-            json_row["deltas"] = deltas
-                .iter()
-                .map(|delta| match delta {
-                    None => serde_json::Value::Null,
-                    Some((value, interval)) => {
-                        let mut out = serde_json::json!({ "delta": value });
-                        if let Some(interval) = interval {
-                            out["delta_ci"] = serde_json::json!([interval.low, interval.high]);
-                            out["delta_excludes_zero"] =
-                                serde_json::json!(interval.excludes_zero());
-                        }
-                        out
-                    }
-                })
-                .collect();
-        }
-        let row_interval = intervals.as_ref().map(|all| all[i]);
-        if table.format.mean {
-            let mean = means[i].expect("computed when wanted");
-            match row_interval {
-                Some((interval, _)) => {
-                    line.push(with_interval(mean, interval, decimals, false));
-                    json_row["mean_ci"] = serde_json::json!([interval.low, interval.high]);
-                }
-                None => line.push(number(mean, Some(decimals), false)),
-            }
-            json_row["mean"] = serde_json::json!(mean);
-        }
-        if has_delta(table) {
-            if let Some(reference) = references[i] {
-                let delta = means[i].expect("computed") - means[reference].expect("computed");
-                json_row["delta"] = serde_json::json!(delta);
-                json_row["delta_vs"] = serde_json::json!(table.rows[reference].label);
-                match row_interval.and_then(|(_, delta)| delta) {
-                    Some(interval) => {
-                        line.push(with_interval(delta, interval, decimals, true));
-                        json_row["delta_ci"] = serde_json::json!([interval.low, interval.high]);
-                        json_row["delta_excludes_zero"] =
-                            serde_json::json!(interval.excludes_zero());
-                    }
-                    None => line.push(number(delta, Some(decimals), true)),
-                }
-            } else {
-                line.push(MISSING.to_string());
-                let is_reference = table.format.delta_vs.as_ref() == Some(&row.label);
-                json_row["delta"] = if is_reference {
-                    serde_json::json!(0.0)
-                } else {
-                    serde_json::Value::Null
-                };
-            }
-        }
-        body.push(line);
-        json_rows.push(json_row);
-    }
-
-    Ok(Rendered {
-        markdown: markdown(table, &header, &body),
-        csv: csv(&header, &body),
-        latex: latex(table, &header, &body),
-        json: serde_json::json!({
-            "title": table.title,
-            "description": table.description,
-            "columns": header[1..].to_vec(),
-            "rows": json_rows,
-        }),
-    })
+    header
 }
 
-fn markdown(table: &TableData, header: &[String], body: &[Vec<String>]) -> String {
-    let columns = header.len();
-    let mut widths = vec![3usize; columns];
-    for line in std::iter::once(header).chain(body.iter().map(Vec::as_slice)) {
-        for (i, cell) in line.iter().enumerate() {
-            widths[i] = widths[i].max(cell.chars().count());
-        }
+/// Row `i` as a line of text (label, cells, mean, delta) and as its JSON object.
+fn render_row(
+    table: &TableData,
+    summaries: &Summaries,
+    i: usize,
+    text: &[String],
+) -> (Vec<String>, serde_json::Value) {
+    let row = &table.rows[i];
+    let mut line = vec![row.label.clone()];
+    line.extend(text.iter().cloned());
+    let mut json_row = serde_json::json!({
+        "label": row.label,
+        "cells": row.cells,
+        "text": text,
+    });
+    if let Some(Some((reference, deltas))) = summaries.column_deltas.as_ref().map(|all| &all[i]) {
+        json_row["delta_vs"] = serde_json::json!(table.rows[*reference].label);
+        json_row["deltas"] = column_deltas_json(deltas);
     }
-    let pad = |text: &str, width: usize| {
-        let fill = width - text.chars().count();
-        format!("{text}{}", " ".repeat(fill))
-    };
-    let mut out = format!("### {}\n\n", table.title);
-    if let Some(description) = &table.description {
-        out.push_str(description.trim());
-        out.push_str("\n\n");
-    }
-    let write_line = |out: &mut String, line: &[String]| {
-        out.push('|');
-        for (i, cell) in line.iter().enumerate() {
-            out.push(' ');
-            out.push_str(&pad(cell, widths[i]));
-            out.push_str(" |");
+    let row_interval = summaries.intervals.as_ref().map(|all| all[i]);
+    if table.format.mean {
+        let mean = summaries.means[i].expect("computed when wanted");
+        match row_interval {
+            Some((interval, _)) => {
+                line.push(with_interval(mean, interval, summaries.decimals, false));
+                json_row["mean_ci"] = serde_json::json!([interval.low, interval.high]);
+            }
+            None => line.push(number(mean, Some(summaries.decimals), false)),
         }
-        out.push('\n');
-    };
-    write_line(&mut out, header);
-    // Columns of numbers (`12 / 40.0`, `+3.1`, `0.020 ± 0.002`) align right, text left.
-    let numeric: Vec<bool> = (0..columns)
-        .map(|i| {
-            i > 0
-                && body.iter().all(|line| {
-                    line[i]
-                        .chars()
-                        .next()
-                        .is_some_and(|c| c.is_ascii_digit() || "+-−—".contains(c))
-                })
+        json_row["mean"] = serde_json::json!(mean);
+    }
+    if has_delta(table) {
+        let delta_interval = row_interval.and_then(|(_, delta)| delta);
+        push_delta(
+            table,
+            summaries,
+            i,
+            delta_interval,
+            &mut line,
+            &mut json_row,
+        );
+    }
+    (line, json_row)
+}
+
+/// A row's deltas per column in JSON: `null` where missing, else the delta and, with its
+/// interval, the interval and whether it excludes zero.
+fn column_deltas_json(deltas: &ColumnDeltas) -> serde_json::Value {
+    deltas
+        .iter()
+        .map(|delta| match delta {
+            None => serde_json::Value::Null,
+            Some((value, interval)) => {
+                let mut out = serde_json::json!({ "delta": value });
+                if let Some(interval) = interval {
+                    out["delta_ci"] = serde_json::json!([interval.low, interval.high]);
+                    out["delta_excludes_zero"] = serde_json::json!(interval.excludes_zero());
+                }
+                out
+            }
         })
-        .collect();
-    out.push('|');
-    for (i, width) in widths.iter().enumerate() {
-        if numeric[i] {
-            out.push_str(&format!(" {}: |", "-".repeat(width - 1)));
-        } else {
-            out.push_str(&format!(" {} |", "-".repeat(*width)));
-        }
-    }
-    out.push('\n');
-    for line in body {
-        write_line(&mut out, line);
-    }
-    out
+        .collect()
 }
 
-fn csv(header: &[String], body: &[Vec<String>]) -> String {
-    let quote = |text: &str| {
-        if text.contains([',', '"', '\n']) {
-            format!("\"{}\"", text.replace('"', "\"\""))
-        } else {
-            text.to_string()
-        }
-    };
-    let mut out = String::new();
-    for line in std::iter::once(header).chain(body.iter().map(Vec::as_slice)) {
-        let cells: Vec<String> = line.iter().map(|c| quote(c)).collect();
-        out.push_str(&cells.join(","));
-        out.push('\n');
-    }
-    out
-}
-
-fn latex_escape(text: &str) -> String {
-    let mut out = String::new();
-    for c in text.chars() {
-        match c {
-            '&' | '%' | '$' | '#' | '_' | '{' | '}' => {
-                out.push('\\');
-                out.push(c);
+/// Row `i`'s delta of means against its reference row, in its line and its JSON object
+/// (0 for the table's reference row itself, missing for a row without a reference).
+fn push_delta(
+    table: &TableData,
+    summaries: &Summaries,
+    i: usize,
+    interval: Option<Interval>,
+    line: &mut Vec<String>,
+    json_row: &mut serde_json::Value,
+) {
+    let decimals = summaries.decimals;
+    if let Some(reference) = summaries.references[i] {
+        let means = &summaries.means;
+        let delta = means[i].expect("computed") - means[reference].expect("computed");
+        json_row["delta"] = serde_json::json!(delta);
+        json_row["delta_vs"] = serde_json::json!(table.rows[reference].label);
+        match interval {
+            Some(interval) => {
+                line.push(with_interval(delta, interval, decimals, true));
+                json_row["delta_ci"] = serde_json::json!([interval.low, interval.high]);
+                json_row["delta_excludes_zero"] = serde_json::json!(interval.excludes_zero());
             }
-            '~' => out.push_str("\\textasciitilde{}"),
-            '^' => out.push_str("\\textasciicircum{}"),
-            '\\' => out.push_str("\\textbackslash{}"),
-            'Δ' => out.push_str("$\\Delta$"),
-            '—' => out.push_str("---"),
-            '→' => out.push_str("$\\rightarrow$"),
-            '±' => out.push_str("$\\pm$"),
-            _ => out.push(c),
+            None => line.push(number(delta, Some(decimals), true)),
         }
+    } else {
+        line.push(MISSING.to_string());
+        let is_reference = table.format.delta_vs.as_ref() == Some(&table.rows[i].label);
+        json_row["delta"] = if is_reference {
+            serde_json::json!(0.0)
+        } else {
+            serde_json::Value::Null
+        };
     }
-    out
-}
-
-fn latex(table: &TableData, header: &[String], body: &[Vec<String>]) -> String {
-    let mut out = String::new();
-    out.push_str("% Generated by gra-repro; requires \\usepackage{booktabs}.\n");
-    out.push_str("\\begin{table}[t]\n\\centering\n");
-    out.push_str(&format!("\\caption{{{}}}\n", latex_escape(&table.title)));
-    out.push_str(&format!(
-        "\\begin{{tabular}}{{l{}}}\n",
-        "c".repeat(header.len() - 1)
-    ));
-    out.push_str("\\toprule\n");
-    let line = |cells: &[String]| {
-        cells
-            .iter()
-            .map(|c| latex_escape(c))
-            .collect::<Vec<_>>()
-            .join(" & ")
-            + " \\\\\n"
-    };
-    out.push_str(&line(header));
-    out.push_str("\\midrule\n");
-    for row in body {
-        out.push_str(&line(row));
-    }
-    out.push_str("\\bottomrule\n\\end{tabular}\n\\end{table}\n");
-    out
 }
 
 #[cfg(test)]
