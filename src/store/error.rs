@@ -3,7 +3,7 @@
 
 use std::fmt;
 use std::io;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use super::digest::Digest;
 
@@ -86,60 +86,35 @@ impl StoreError {
 
 impl fmt::Display for StoreError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}\n\nhint: {}", self.message(), self.hint())
+    }
+}
+
+impl StoreError {
+    /// What went wrong, naming the path or digest it is about.
+    fn message(&self) -> String {
         match self {
             StoreError::Io {
                 action,
                 path,
                 source,
-            } => {
-                write!(f, "cannot {action} {}: {source}", path.display())?;
-                let hint = match source.kind() {
-                    io::ErrorKind::PermissionDenied => format!(
-                        "check that you own {} and its parent folders and may write to them \
-                         (objects are read-only by design, the folders holding them must be \
-                         writable), or point --store / GRA_REPRO_STORE at a directory you own",
-                        path.display()
-                    ),
-                    io::ErrorKind::ReadOnlyFilesystem => {
-                        "point --store / GRA_REPRO_STORE at a directory on a writable filesystem"
-                            .to_string()
-                    }
-                    io::ErrorKind::StorageFull | io::ErrorKind::QuotaExceeded => {
-                        "free disk space, for instance with `gra-repro gc`".to_string()
-                    }
-                    io::ErrorKind::NotFound => format!(
-                        "check that {} exists; if it is inside the store, `gra-repro gc` and a \
-                         re-run rebuild what is missing",
-                        path.display()
-                    ),
-                    _ => "retry; if it persists, check the disk and the filesystem".to_string(),
-                };
-                write!(f, "\n\nhint: {hint}")
-            }
-            StoreError::NotADirectory { path } => write!(
-                f,
-                "store root {} exists and is not a directory\n\nhint: point --store / \
-                 GRA_REPRO_STORE at a directory (it is created if absent)",
+            } => format!("cannot {action} {}: {source}", path.display()),
+            StoreError::NotADirectory { path } => format!(
+                "store root {} exists and is not a directory",
                 path.display()
             ),
-            StoreError::ForeignFormat { path, found } => write!(
-                f,
-                "{} does not belong to a gra-repro store (it says {found:?})\n\nhint: point \
-                 --store / GRA_REPRO_STORE at another directory, or move this folder away",
+            StoreError::ForeignFormat { path, found } => format!(
+                "{} does not belong to a gra-repro store (it says {found:?})",
                 path.display()
             ),
-            StoreError::NewerFormat { root, version } => write!(
-                f,
+            StoreError::NewerFormat { root, version } => format!(
                 "store {} was written by a newer gra-repro (store format v{version}); this \
-                 build reads format v{}\n\nhint: upgrade gra-repro, or point --store / \
-                 GRA_REPRO_STORE at another directory",
+                 build reads format v{}",
                 root.display(),
                 super::layout::FORMAT_VERSION
             ),
-            StoreError::ObjectMissing { digest, path } => write!(
-                f,
-                "object {digest} is not in the store (expected at {})\n\nhint: re-run the \
-                 command that produces it; `gra-repro gc` may have removed it",
+            StoreError::ObjectMissing { digest, path } => format!(
+                "object {digest} is not in the store (expected at {})",
                 path.display()
             ),
             StoreError::CorruptObject {
@@ -148,101 +123,148 @@ impl fmt::Display for StoreError {
                 actual,
                 moved_to,
             } => {
-                write!(
-                    f,
-                    "object {} is corrupted: its bytes hash to {actual}, not {digest}",
+                let moved = match moved_to {
+                    Some(moved) => format!("; it was moved aside to {}", moved.display()),
+                    None => String::new(),
+                };
+                format!(
+                    "object {} is corrupted: its bytes hash to {actual}, not {digest}{moved}",
                     path.display()
-                )?;
-                match moved_to {
-                    Some(moved) => write!(
-                        f,
-                        "; it was moved aside to {}\n\nhint: re-run the command to rebuild it \
-                         (`gra-repro gc` deletes the moved copy); if this repeats, check the disk",
-                        moved.display()
-                    ),
-                    None => write!(
-                        f,
-                        "\n\nhint: delete {} and re-run the command to rebuild it \
-                         (`gra-repro gc` cleans up); if this repeats, check the disk",
-                        path.display()
-                    ),
-                }
+                )
             }
             StoreError::NotATree {
                 digest,
                 path,
                 reason,
-            } => write!(
-                f,
-                "object {digest} ({}) is not a tree manifest: {reason}\n\nhint: the digest \
-                 names a file, not a directory; check which output you meant",
+            } => format!(
+                "object {digest} ({}) is not a tree manifest: {reason}",
                 path.display()
             ),
-            StoreError::CorruptRecord { path, reason } => write!(
-                f,
-                "record {} is unreadable: {reason}\n\nhint: delete it and re-run; the node it \
-                 describes is recomputed (`gra-repro gc` also removes it)",
-                path.display()
-            ),
-            StoreError::SymlinkRefused { path } => write!(
-                f,
+            StoreError::CorruptRecord { path, reason } => {
+                format!("record {} is unreadable: {reason}", path.display())
+            }
+            StoreError::SymlinkRefused { path } => format!(
                 "{} is a symbolic link; the store does not follow links inside a directory \
-                 (their targets would escape the content digest)\n\nhint: replace the link by \
-                 a copy of its target, or remove it",
+                 (their targets would escape the content digest)",
                 path.display()
             ),
-            StoreError::UnsupportedFileType { path } => write!(
-                f,
-                "{} is neither a regular file nor a directory (a socket, fifo or device)\n\n\
-                 hint: remove it from the directory being stored",
+            StoreError::UnsupportedFileType { path } => format!(
+                "{} is neither a regular file nor a directory (a socket, fifo or device)",
                 path.display()
             ),
-            StoreError::NonUtf8Name { path } => write!(
-                f,
-                "the name of {} is not valid UTF-8, which tree manifests require\n\nhint: \
-                 rename it",
+            StoreError::NonUtf8Name { path } => format!(
+                "the name of {} is not valid UTF-8, which tree manifests require",
                 path.display()
             ),
-            StoreError::FileChangedWhileStoring { path } => write!(
-                f,
-                "{} changed while it was being stored\n\nhint: wait until whatever writes it \
-                 has finished, then re-run",
-                path.display()
-            ),
+            StoreError::FileChangedWhileStoring { path } => {
+                format!("{} changed while it was being stored", path.display())
+            }
             StoreError::RecordOutputMissing {
                 key,
                 output,
                 digest,
-            } => write!(
-                f,
+            } => format!(
                 "node {key}: output `{output}` ({digest}) is not in the store, so its record \
-                 was not written\n\nhint: this is a bug in the op or the engine: outputs must be \
-                 stored before the record"
+                 was not written"
             ),
-            StoreError::DestinationExists { path } => write!(
-                f,
-                "cannot materialize into {}: it already exists\n\nhint: choose a fresh path \
-                 (a scratch directory) or remove it first",
+            StoreError::DestinationExists { path } => format!(
+                "cannot materialize into {}: it already exists",
                 path.display()
             ),
-            StoreError::StoreBusy { root } => write!(
-                f,
+            StoreError::StoreBusy { root } => format!(
                 "store {} is in use by another gra-repro process (or another handle in this \
-                 one)\n\nhint: wait for it to finish, then run `gra-repro gc` again",
+                 one)",
                 root.display()
             ),
-            StoreError::InvalidDigest { text, reason } => write!(
-                f,
-                "{text:?} is not a digest: {reason}\n\nhint: a digest is 64 lowercase \
-                 hexadecimal characters (a blake3 hash)"
-            ),
-            StoreError::Encode { path, reason } => write!(
-                f,
-                "cannot encode the record for {} as JSON: {reason}\n\nhint: parameters and \
-                 times must be finite numbers",
+            StoreError::InvalidDigest { text, reason } => {
+                format!("{text:?} is not a digest: {reason}")
+            }
+            StoreError::Encode { path, reason } => format!(
+                "cannot encode the record for {} as JSON: {reason}",
                 path.display()
             ),
         }
+    }
+
+    /// What fixes it: the `hint:` line.
+    fn hint(&self) -> String {
+        let another_store = "point --store / GRA_REPRO_STORE at another directory";
+        match self {
+            StoreError::Io { path, source, .. } => io_hint(source.kind(), path),
+            StoreError::NotADirectory { .. } => {
+                "point --store / GRA_REPRO_STORE at a directory (it is created if absent)".into()
+            }
+            StoreError::ForeignFormat { .. } => {
+                format!("{another_store}, or move this folder away")
+            }
+            StoreError::NewerFormat { .. } => format!("upgrade gra-repro, or {another_store}"),
+            StoreError::ObjectMissing { .. } => "re-run the command that produces it; \
+                 `gra-repro gc` may have removed it"
+                .into(),
+            StoreError::CorruptObject { path, moved_to, .. } => match moved_to {
+                Some(_) => "re-run the command to rebuild it (`gra-repro gc` deletes the moved \
+                     copy); if this repeats, check the disk"
+                    .into(),
+                None => format!(
+                    "delete {} and re-run the command to rebuild it (`gra-repro gc` cleans up); \
+                     if this repeats, check the disk",
+                    path.display()
+                ),
+            },
+            StoreError::NotATree { .. } => {
+                "the digest names a file, not a directory; check which output you meant".into()
+            }
+            StoreError::CorruptRecord { .. } => "delete it and re-run; the node it describes is \
+                 recomputed (`gra-repro gc` also removes it)"
+                .into(),
+            StoreError::SymlinkRefused { .. } => {
+                "replace the link by a copy of its target, or remove it".into()
+            }
+            StoreError::UnsupportedFileType { .. } => {
+                "remove it from the directory being stored".into()
+            }
+            StoreError::NonUtf8Name { .. } => "rename it".into(),
+            StoreError::FileChangedWhileStoring { .. } => {
+                "wait until whatever writes it has finished, then re-run".into()
+            }
+            StoreError::RecordOutputMissing { .. } => "this is a bug in the op or the engine: \
+                 outputs must be stored before the record"
+                .into(),
+            StoreError::DestinationExists { .. } => {
+                "choose a fresh path (a scratch directory) or remove it first".into()
+            }
+            StoreError::StoreBusy { .. } => {
+                "wait for it to finish, then run `gra-repro gc` again".into()
+            }
+            StoreError::InvalidDigest { .. } => {
+                "a digest is 64 lowercase hexadecimal characters (a blake3 hash)".into()
+            }
+            StoreError::Encode { .. } => "parameters and times must be finite numbers".into(),
+        }
+    }
+}
+
+/// What fixes a failed operating-system call on `path`, by the kind of failure.
+fn io_hint(kind: io::ErrorKind, path: &Path) -> String {
+    match kind {
+        io::ErrorKind::PermissionDenied => format!(
+            "check that you own {} and its parent folders and may write to them \
+             (objects are read-only by design, the folders holding them must be \
+             writable), or point --store / GRA_REPRO_STORE at a directory you own",
+            path.display()
+        ),
+        io::ErrorKind::ReadOnlyFilesystem => {
+            "point --store / GRA_REPRO_STORE at a directory on a writable filesystem".to_string()
+        }
+        io::ErrorKind::StorageFull | io::ErrorKind::QuotaExceeded => {
+            "free disk space, for instance with `gra-repro gc`".to_string()
+        }
+        io::ErrorKind::NotFound => format!(
+            "check that {} exists; if it is inside the store, `gra-repro gc` and a \
+             re-run rebuild what is missing",
+            path.display()
+        ),
+        _ => "retry; if it persists, check the disk and the filesystem".to_string(),
     }
 }
 
