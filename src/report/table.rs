@@ -504,13 +504,16 @@ fn templates(table: &TableData) -> Result<(Vec<Piece>, Vec<Vec<Piece>>), String>
     Ok((pieces, column_pieces))
 }
 
+/// Each row's cell texts, and each row's mean (`None` without a mean field).
+type TextsAndMeans = (Vec<Vec<String>>, Vec<Option<f64>>);
+
 /// Each row's cells written with their column's template, and its mean of `mean_field` over
 /// the columns (`None` without one).
 fn cell_texts_and_means(
     table: &TableData,
     column_pieces: &[Vec<Piece>],
     mean_field: Option<&str>,
-) -> Result<(Vec<Vec<String>>, Vec<Option<f64>>), String> {
+) -> Result<TextsAndMeans, String> {
     let mut text_rows: Vec<Vec<String>> = Vec::new();
     let mut means: Vec<Option<f64>> = Vec::new();
     for row in &table.rows {
@@ -547,13 +550,16 @@ fn cell_texts_and_means(
     Ok((text_rows, means))
 }
 
+/// Per row, its reference row and its deltas per column, where it has a reference.
+type RowColumnDeltas = Vec<Option<(usize, ColumnDeltas)>>;
+
 /// With `format.deltas = "columns"` and a summary field, each row's reference and its
 /// deltas per column, where it has a reference; `None` otherwise.
 fn column_deltas(
     table: &TableData,
     references: &[Option<usize>],
     summary_field: Option<&str>,
-) -> Result<Option<Vec<Option<(usize, ColumnDeltas)>>>, String> {
+) -> Result<Option<RowColumnDeltas>, String> {
     let (Some(name), DeltaPlacement::Columns) = (summary_field, table.format.deltas) else {
         return Ok(None);
     };
