@@ -45,6 +45,24 @@ impl NodeResult {
             outputs: BTreeMap::new(),
         }
     }
+
+    /// The node of `key` taken from the store.
+    fn cached(key: Digest, record: NodeRecord) -> Self {
+        Self {
+            status: NodeStatus::Cached,
+            key: Some(key),
+            outputs: record.outputs,
+        }
+    }
+
+    /// The node of `key` failed with `error`.
+    fn failed(key: Digest, error: String) -> Self {
+        Self {
+            status: NodeStatus::Failed { error },
+            key: Some(key),
+            outputs: BTreeMap::new(),
+        }
+    }
 }
 
 /// The results of a run, indexed like the graph.
@@ -87,39 +105,7 @@ pub fn execute(
     store: &Store,
     options: &ExecuteOptions<'_>,
 ) -> Execution {
-    let count = graph.nodes.len();
-    let mut needed = vec![wanted.is_none(); count];
-    if let Some(wanted) = wanted {
-        for &w in wanted {
-            for a in graph.ancestors(w) {
-                needed[a] = true;
-            }
-        }
-    }
-    let mut results: Vec<NodeResult> = (0..count).map(|_| NodeResult::pending()).collect();
-    let mut waiting: Vec<usize> = graph
-        .nodes
-        .iter()
-        .map(|n| {
-            let mut producers: Vec<usize> = n.inputs.values().map(|(p, _)| *p).collect();
-            producers.sort();
-            producers.dedup();
-            producers.len()
-        })
-        .collect();
-    let mut consumers: Vec<Vec<usize>> = vec![Vec::new(); count];
-    for (i, node) in graph.nodes.iter().enumerate() {
-        let mut producers: Vec<usize> = node.inputs.values().map(|(p, _)| *p).collect();
-        producers.sort();
-        producers.dedup();
-        for p in producers {
-            consumers[p].push(i);
-        }
-    }
-    let mut ready: Vec<usize> = (0..count)
-        .filter(|&i| needed[i] && waiting[i] == 0)
-        .rev()
-        .collect();
+    let mut schedule = Schedule::new(graph, wanted);
     let jobs = options.jobs.max(1);
     let threads_per_node = threads_per_node(jobs);
 
@@ -128,44 +114,21 @@ pub fn execute(
         let mut running = 0usize;
         loop {
             while running < jobs {
-                let Some(index) = ready.pop() else { break };
+                let Some(index) = schedule.ready.pop() else {
+                    break;
+                };
                 let node = &graph.nodes[index];
-                let inputs: BTreeMap<String, Digest> = node
-                    .inputs
-                    .iter()
-                    .map(|(name, (producer, output))| {
-                        (name.clone(), results[*producer].outputs[output])
-                    })
-                    .collect();
+                let inputs = schedule.inputs_of(node);
                 let key = node_key(node, &inputs);
                 // A cache hit needs no thread.
                 match cached_record(store, &key, node, options) {
                     Ok(Some(record)) => {
-                        results[index] = NodeResult {
-                            status: NodeStatus::Cached,
-                            key: Some(key),
-                            outputs: record.outputs,
-                        };
-                        release(
-                            index,
-                            &results,
-                            &consumers,
-                            &mut waiting,
-                            &needed,
-                            &mut ready,
-                        );
+                        schedule.finish(index, NodeResult::cached(key, record));
                         continue;
                     }
                     Ok(None) => {}
                     Err(error) => {
-                        results[index] = NodeResult {
-                            status: NodeStatus::Failed {
-                                error: error.to_string(),
-                            },
-                            key: Some(key),
-                            outputs: BTreeMap::new(),
-                        };
-                        skip_dependents(index, &consumers, &needed, &mut results);
+                        schedule.finish(index, NodeResult::failed(key, error.to_string()));
                         continue;
                     }
                 }
@@ -189,23 +152,12 @@ pub fn execute(
             }
             let (index, result) = receiver.recv().expect("a worker is running");
             running -= 1;
-            let failed = matches!(result.status, NodeStatus::Failed { .. });
-            results[index] = result;
-            if failed {
-                skip_dependents(index, &consumers, &needed, &mut results);
-            } else {
-                release(
-                    index,
-                    &results,
-                    &consumers,
-                    &mut waiting,
-                    &needed,
-                    &mut ready,
-                );
-            }
+            schedule.finish(index, result);
         }
     });
-    Execution { results }
+    Execution {
+        results: schedule.results,
+    }
 }
 
 /// The threads one node may use when `jobs` nodes run at once: the machine's cores shared
@@ -214,35 +166,95 @@ pub fn threads_per_node(jobs: usize) -> usize {
     1.max(std::thread::available_parallelism().map_or(1, |n| n.get()) / jobs.max(1))
 }
 
-fn release(
-    index: usize,
-    results: &[NodeResult],
-    consumers: &[Vec<usize>],
-    waiting: &mut [usize],
-    needed: &[bool],
-    ready: &mut Vec<usize>,
-) {
-    for &c in &consumers[index] {
-        waiting[c] -= 1;
-        if waiting[c] == 0 && needed[c] && matches!(results[c].status, NodeStatus::NotRequested) {
-            // Keep the graph's order among ready nodes: lowest index runs first.
-            let position = ready.partition_point(|&r| r > c);
-            ready.insert(position, c);
-        }
-    }
+/// Which nodes may run: the results so far, each node's consumers and how many of its
+/// producers it still waits for, and the ready nodes (the lowest index last, so it pops first).
+struct Schedule {
+    needed: Vec<bool>,
+    results: Vec<NodeResult>,
+    waiting: Vec<usize>,
+    consumers: Vec<Vec<usize>>,
+    ready: Vec<usize>,
 }
 
-fn skip_dependents(
-    index: usize,
-    consumers: &[Vec<usize>],
-    needed: &[bool],
-    results: &mut [NodeResult],
-) {
-    let mut stack = consumers[index].clone();
-    while let Some(c) = stack.pop() {
-        if needed[c] && matches!(results[c].status, NodeStatus::NotRequested) {
-            results[c].status = NodeStatus::Skipped { because_of: index };
-            stack.extend(consumers[c].iter().copied());
+impl Schedule {
+    /// Nothing run yet: the needed nodes without inputs are ready.
+    fn new(graph: &Graph, wanted: Option<&[usize]>) -> Self {
+        let count = graph.nodes.len();
+        let mut needed = vec![wanted.is_none(); count];
+        if let Some(wanted) = wanted {
+            for &w in wanted {
+                for a in graph.ancestors(w) {
+                    needed[a] = true;
+                }
+            }
+        }
+        let mut waiting = vec![0; count];
+        let mut consumers: Vec<Vec<usize>> = vec![Vec::new(); count];
+        for (i, node) in graph.nodes.iter().enumerate() {
+            let mut producers: Vec<usize> = node.inputs.values().map(|(p, _)| *p).collect();
+            producers.sort();
+            producers.dedup();
+            waiting[i] = producers.len();
+            for p in producers {
+                consumers[p].push(i);
+            }
+        }
+        let ready: Vec<usize> = (0..count)
+            .filter(|&i| needed[i] && waiting[i] == 0)
+            .rev()
+            .collect();
+        Schedule {
+            needed,
+            results: (0..count).map(|_| NodeResult::pending()).collect(),
+            waiting,
+            consumers,
+            ready,
+        }
+    }
+
+    /// The digests of a ready node's inputs, from its producers' outputs.
+    fn inputs_of(&self, node: &GraphNode) -> BTreeMap<String, Digest> {
+        node.inputs
+            .iter()
+            .map(|(name, (producer, output))| {
+                (name.clone(), self.results[*producer].outputs[output])
+            })
+            .collect()
+    }
+
+    /// Records a node's result: a failure skips its dependents, anything else may make its
+    /// consumers ready.
+    fn finish(&mut self, index: usize, result: NodeResult) {
+        let failed = matches!(result.status, NodeStatus::Failed { .. });
+        self.results[index] = result;
+        if failed {
+            self.skip_dependents(index);
+        } else {
+            self.release(index);
+        }
+    }
+
+    fn release(&mut self, index: usize) {
+        for &c in &self.consumers[index] {
+            self.waiting[c] -= 1;
+            if self.waiting[c] == 0
+                && self.needed[c]
+                && matches!(self.results[c].status, NodeStatus::NotRequested)
+            {
+                // Keep the graph's order among ready nodes: lowest index runs first.
+                let position = self.ready.partition_point(|&r| r > c);
+                self.ready.insert(position, c);
+            }
+        }
+    }
+
+    fn skip_dependents(&mut self, index: usize) {
+        let mut stack = self.consumers[index].clone();
+        while let Some(c) = stack.pop() {
+            if self.needed[c] && matches!(self.results[c].status, NodeStatus::NotRequested) {
+                self.results[c].status = NodeStatus::Skipped { because_of: index };
+                stack.extend(self.consumers[c].iter().copied());
+            }
         }
     }
 }
@@ -270,6 +282,8 @@ fn cached_record(
     }
 }
 
+/// Computes a node under its store lock (taking the result another run just built, if one
+/// did), checks that every declared output was produced and stores its record.
 fn run_node(
     node: &GraphNode,
     key: Digest,
@@ -279,36 +293,74 @@ fn run_node(
     options: &ExecuteOptions<'_>,
     threads: usize,
 ) -> NodeResult {
-    let display = options.display;
-    let failed = |error: String| NodeResult {
-        status: NodeStatus::Failed { error },
-        key: Some(key),
-        outputs: BTreeMap::new(),
-    };
     // Another run may be computing this very node: wait for it, then take its result.
     let _lock = match store.lock_node(&key) {
         Ok(lock) => lock,
-        Err(error) => return failed(error.to_string()),
+        Err(error) => return NodeResult::failed(key, error.to_string()),
     };
     match cached_record(store, &key, node, options) {
-        Ok(Some(record)) => {
-            return NodeResult {
-                status: NodeStatus::Cached,
-                key: Some(key),
-                outputs: record.outputs,
-            };
-        }
+        Ok(Some(record)) => return NodeResult::cached(key, record),
         Ok(None) => {}
-        Err(error) => return failed(error.to_string()),
+        Err(error) => return NodeResult::failed(key, error.to_string()),
     }
+    let scratch = match store.scratch_dir() {
+        Ok(scratch) => scratch,
+        Err(error) => return NodeResult::failed(key, error.to_string()),
+    };
+    let run = run_op(
+        node,
+        &inputs,
+        registry,
+        store,
+        options,
+        threads,
+        scratch.path(),
+    );
+    if let Err(error) = run.outcome {
+        return NodeResult::failed(key, failure_message(&error, &run.log));
+    }
+    if let Some(message) = missing_outputs(node, &run.outputs) {
+        return NodeResult::failed(key, message);
+    }
+    let wall_time_s = run.wall_time_s;
+    if let Err(error) = store_record(node, key, inputs, &run, store) {
+        return NodeResult::failed(key, error.to_string());
+    }
+    options.display.line(&format!(
+        "    built {} ({})",
+        node.label(),
+        format_duration(wall_time_s)
+    ));
+    NodeResult {
+        status: NodeStatus::Executed { wall_time_s },
+        key: Some(key),
+        outputs: run.outputs,
+    }
+}
+
+/// What an op's run left: its outcome (a panic as an error), the outputs it stored, its log
+/// and how long it took.
+struct OpRun {
+    outcome: Result<(), OpError>,
+    outputs: BTreeMap<String, Digest>,
+    log: String,
+    wall_time_s: f64,
+}
+
+/// Runs the node's op in `work_dir`, showing its progress bar meanwhile.
+fn run_op(
+    node: &GraphNode,
+    inputs: &BTreeMap<String, Digest>,
+    registry: &Registry,
+    store: &Store,
+    options: &ExecuteOptions<'_>,
+    threads: usize,
+    work_dir: &std::path::Path,
+) -> OpRun {
     let op = registry
         .get(node.op)
         .expect("graph nodes come from the registry");
-    let scratch = match store.scratch_dir() {
-        Ok(scratch) => scratch,
-        Err(error) => return failed(error.to_string()),
-    };
-    let bar = display.start(node.label(), node.op);
+    let bar = options.display.start(node.label(), node.op);
     let started = Instant::now();
     let update = |p: Progress| bar.update(&p);
     let mut context = RunContext::new(
@@ -318,7 +370,7 @@ fn run_node(
         threads,
         store,
         inputs.clone(),
-        scratch.path().to_path_buf(),
+        work_dir.to_path_buf(),
         &node.outputs,
         &update,
     );
@@ -333,43 +385,61 @@ fn run_node(
         });
     let (outputs, log) = context.finish();
     bar.finish();
-    let wall_time_s = started.elapsed().as_secs_f64();
-    if let Err(error) = outcome {
-        let mut message = error.to_string();
-        if !log.is_empty() {
-            let tail: Vec<&str> = log.lines().rev().take(20).collect();
-            message.push_str("\n\nlast lines of the node's log:\n");
-            for line in tail.into_iter().rev() {
-                message.push_str("  ");
-                message.push_str(line);
-                message.push('\n');
-            }
-        }
-        return failed(message);
+    OpRun {
+        outcome,
+        outputs,
+        log,
+        wall_time_s: started.elapsed().as_secs_f64(),
     }
+}
+
+/// The op's error, followed by the last 20 lines of its log when it wrote one.
+fn failure_message(error: &OpError, log: &str) -> String {
+    let mut message = error.to_string();
+    if !log.is_empty() {
+        let tail: Vec<&str> = log.lines().rev().take(20).collect();
+        message.push_str("\n\nlast lines of the node's log:\n");
+        for line in tail.into_iter().rev() {
+            message.push_str("  ");
+            message.push_str(line);
+            message.push('\n');
+        }
+    }
+    message
+}
+
+/// The error naming the declared outputs the op did not produce, if it missed any.
+fn missing_outputs(node: &GraphNode, outputs: &BTreeMap<String, Digest>) -> Option<String> {
     let missing: Vec<&str> = node
         .outputs
         .iter()
         .filter(|o| !outputs.contains_key(*o))
         .map(String::as_str)
         .collect();
-    if !missing.is_empty() {
-        return failed(format!(
+    (!missing.is_empty()).then(|| {
+        format!(
             "the op finished without producing its declared output(s) {}; nothing was cached",
             missing
                 .iter()
                 .map(|m| format!("`{m}`"))
                 .collect::<Vec<_>>()
                 .join(", ")
-        ));
-    }
-    let log_digest = if log.is_empty() {
+        )
+    })
+}
+
+/// Stores the run's log and then the node's record, the last thing a node writes.
+fn store_record(
+    node: &GraphNode,
+    key: Digest,
+    inputs: BTreeMap<String, Digest>,
+    run: &OpRun,
+    store: &Store,
+) -> Result<(), StoreError> {
+    let log_digest = if run.log.is_empty() {
         None
     } else {
-        match store.put_bytes(log.as_bytes()) {
-            Ok(digest) => Some(digest),
-            Err(error) => return failed(error.to_string()),
-        }
+        Some(store.put_bytes(run.log.as_bytes())?)
     };
     let record = NodeRecord {
         key,
@@ -378,28 +448,16 @@ fn run_node(
         code_fingerprint: node.fingerprint.to_string(),
         params: node.params.clone(),
         inputs,
-        outputs: outputs.clone(),
+        outputs: run.outputs.clone(),
         log: log_digest,
         // Filled by the store when it publishes the record.
         output_bytes: BTreeMap::new(),
         determinism: serde_json::to_value(node.determinism).expect("serializes"),
-        wall_time_s,
+        wall_time_s: run.wall_time_s,
         tool_version: env!("CARGO_PKG_VERSION").to_string(),
         platform: format!("{}-{}", std::env::consts::ARCH, std::env::consts::OS),
     };
-    if let Err(error) = store.put_record(&record) {
-        return failed(error.to_string());
-    }
-    display.line(&format!(
-        "    built {} ({})",
-        node.label(),
-        format_duration(wall_time_s)
-    ));
-    NodeResult {
-        status: NodeStatus::Executed { wall_time_s },
-        key: Some(key),
-        outputs,
-    }
+    store.put_record(&record)
 }
 
 /// `0.42 s`, `12.3 s`, `2 min 05 s`.

@@ -6,9 +6,9 @@
 //! the same id and become one node. Its *key* (see [`super::key`]) replaces input ids by input
 //! content digests and is only known once the inputs are built.
 
-use super::op::{Determinism, Op, PrepareContext, Prepared, Producer};
+use super::op::{Determinism, Op, PrepareContext, Prepared, Producer, Signature};
 use super::registry::Registry;
-use crate::recipe::recipe_file::RecipeSpec;
+use crate::recipe::recipe_file::{NodeSpec, RecipeSpec};
 use crate::recipe::sources::Sources;
 use crate::recipe::suggestion::did_you_mean;
 use crate::recipe::value::{Item, Value};
@@ -173,109 +173,12 @@ impl<'a> GraphBuilder<'a> {
         let mut indices: BTreeMap<String, usize> = BTreeMap::new();
         for name in order {
             let spec = &recipe.nodes[&name];
-            let Some(op) = self.registry.get(&spec.op) else {
-                return Err(Diagnostic::at(
-                    self.sources,
-                    spec.op_span,
-                    format!("unknown op `{}`", spec.op),
-                )
-                .with_optional_hint(
-                    did_you_mean(&spec.op, self.registry.names())
-                        .or_else(|| Some("`gra-repro ops` lists the ops".to_string())),
-                ));
-            };
-            let params = spec
-                .fields
-                .to_json()
-                .map(serde_json::Value::Object)
-                .map_err(|e| Diagnostic::at(self.sources, e.span, e.message))?;
-            let mut context_dirs = PrepareContext::default();
-            for (field, entry) in &spec.fields.entries {
-                let file = self.sources.file(entry.item.span.file);
-                let dir = file
-                    .path
-                    .as_deref()
-                    .and_then(Path::parent)
-                    .map(Path::to_path_buf)
-                    .unwrap_or_else(|| std::env::current_dir().unwrap_or_default());
-                context_dirs.field_dirs.insert(field.clone(), dir);
-            }
-            // A parameter error placed in the node's fields (built only when there is one).
-            let located = |e| {
-                let fields_item = Item {
-                    value: Value::Table(spec.fields.clone()),
-                    span: spec.name_span,
-                };
-                self.params_error(spec.name.as_str(), spec.name_span, &fields_item, e)
-            };
-            let prepared = op.prepare(&params, &context_dirs).map_err(located)?;
-            for (input, reference) in &spec.inputs {
-                if !prepared.signature.accepts(input) {
-                    let known: Vec<&str> = prepared
-                        .signature
-                        .required
-                        .iter()
-                        .chain(&prepared.signature.optional)
-                        .map(String::as_str)
-                        .collect();
-                    return Err(Diagnostic::at(
-                        self.sources,
-                        reference.span,
-                        format!("op `{}` has no input `{input}`", spec.op),
-                    )
-                    .with_optional_hint(
-                        did_you_mean(input, known.iter().copied())
-                            .or_else(|| Some(format!("its inputs: {}", known.join(", ")))),
-                    ));
-                }
-            }
-            for required in &prepared.signature.required {
-                if !spec.inputs.contains_key(required) {
-                    return Err(Diagnostic::at(
-                        self.sources,
-                        spec.name_span,
-                        format!("node `{}` needs the input `{required}`", spec.name),
-                    )
-                    .with_hint(format!(
-                        "add `in = {{ {required} = \"NODE.OUTPUT\" }}` to the node"
-                    )));
-                }
-            }
-            let mut inputs = BTreeMap::new();
-            for (input, reference) in &spec.inputs {
-                let producer = indices[&reference.node];
-                let outputs = &self.graph.nodes[producer].outputs;
-                if !outputs.contains(&reference.output) {
-                    return Err(Diagnostic::at(
-                        self.sources,
-                        reference.span,
-                        format!(
-                            "node `{}` has no output `{}`",
-                            reference.node, reference.output
-                        ),
-                    )
-                    .with_optional_hint(
-                        did_you_mean(&reference.output, outputs.iter().map(String::as_str))
-                            .or_else(|| Some(format!("its outputs: {}", outputs.join(", ")))),
-                    ));
-                }
-                inputs.insert(input.clone(), (producer, reference.output.clone()));
-            }
-            let producers: BTreeMap<String, Producer<'_>> = inputs
-                .iter()
-                .map(|(input, (producer, output))| {
-                    let node = &self.graph.nodes[*producer];
-                    let producer = Producer {
-                        op: node.op,
-                        label: node.label(),
-                        items: node.output_items.get(output.as_str()).copied(),
-                        local: &node.local,
-                    };
-                    (input.clone(), producer)
-                })
-                .collect();
-            op.check_inputs(&prepared.run_params, &producers)
-                .map_err(located)?;
+            let op = self.op_of(spec)?;
+            let prepared = self.prepare(op, spec)?;
+            self.check_input_names(spec, &prepared.signature)?;
+            let inputs = self.connect_inputs(spec, &indices)?;
+            op.check_inputs(&prepared.run_params, &self.producers(&inputs))
+                .map_err(|e| self.node_params_error(spec, e))?;
             let index = self.graph.insert(GraphNode::new(
                 op,
                 prepared,
@@ -285,6 +188,139 @@ impl<'a> GraphBuilder<'a> {
             indices.insert(name, index);
         }
         Ok(indices)
+    }
+
+    /// The registered op a node names.
+    fn op_of(&self, spec: &NodeSpec) -> Result<&'a dyn Op, Diagnostic> {
+        self.registry.get(&spec.op).ok_or_else(|| {
+            Diagnostic::at(
+                self.sources,
+                spec.op_span,
+                format!("unknown op `{}`", spec.op),
+            )
+            .with_optional_hint(
+                did_you_mean(&spec.op, self.registry.names())
+                    .or_else(|| Some("`gra-repro ops` lists the ops".to_string())),
+            )
+        })
+    }
+
+    /// The op's `prepare` of the node's fields, each field's relative paths read against the
+    /// folder of the file that wrote it.
+    fn prepare(&self, op: &dyn Op, spec: &NodeSpec) -> Result<Prepared, Diagnostic> {
+        let params = spec
+            .fields
+            .to_json()
+            .map(serde_json::Value::Object)
+            .map_err(|e| Diagnostic::at(self.sources, e.span, e.message))?;
+        let mut context_dirs = PrepareContext::default();
+        for (field, entry) in &spec.fields.entries {
+            let file = self.sources.file(entry.item.span.file);
+            let dir = file
+                .path
+                .as_deref()
+                .and_then(Path::parent)
+                .map(Path::to_path_buf)
+                .unwrap_or_else(|| std::env::current_dir().unwrap_or_default());
+            context_dirs.field_dirs.insert(field.clone(), dir);
+        }
+        op.prepare(&params, &context_dirs)
+            .map_err(|e| self.node_params_error(spec, e))
+    }
+
+    /// Every input the node names is one the op takes, and every input it requires is named.
+    fn check_input_names(&self, spec: &NodeSpec, signature: &Signature) -> Result<(), Diagnostic> {
+        for (input, reference) in &spec.inputs {
+            if !signature.accepts(input) {
+                let known: Vec<&str> = signature
+                    .required
+                    .iter()
+                    .chain(&signature.optional)
+                    .map(String::as_str)
+                    .collect();
+                return Err(Diagnostic::at(
+                    self.sources,
+                    reference.span,
+                    format!("op `{}` has no input `{input}`", spec.op),
+                )
+                .with_optional_hint(
+                    did_you_mean(input, known.iter().copied())
+                        .or_else(|| Some(format!("its inputs: {}", known.join(", ")))),
+                ));
+            }
+        }
+        for required in &signature.required {
+            if !spec.inputs.contains_key(required) {
+                return Err(Diagnostic::at(
+                    self.sources,
+                    spec.name_span,
+                    format!("node `{}` needs the input `{required}`", spec.name),
+                )
+                .with_hint(format!(
+                    "add `in = {{ {required} = \"NODE.OUTPUT\" }}` to the node"
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Input name → (producing node, its output), each output checked to be one its producer
+    /// has; `indices` holds the recipe's nodes added so far.
+    fn connect_inputs(
+        &self,
+        spec: &NodeSpec,
+        indices: &BTreeMap<String, usize>,
+    ) -> Result<BTreeMap<String, (usize, String)>, Diagnostic> {
+        let mut inputs = BTreeMap::new();
+        for (input, reference) in &spec.inputs {
+            let producer = indices[&reference.node];
+            let outputs = &self.graph.nodes[producer].outputs;
+            if !outputs.contains(&reference.output) {
+                return Err(Diagnostic::at(
+                    self.sources,
+                    reference.span,
+                    format!(
+                        "node `{}` has no output `{}`",
+                        reference.node, reference.output
+                    ),
+                )
+                .with_optional_hint(
+                    did_you_mean(&reference.output, outputs.iter().map(String::as_str))
+                        .or_else(|| Some(format!("its outputs: {}", outputs.join(", ")))),
+                ));
+            }
+            inputs.insert(input.clone(), (producer, reference.output.clone()));
+        }
+        Ok(inputs)
+    }
+
+    /// What the op's `check_inputs` may know of each input's producer.
+    fn producers(
+        &self,
+        inputs: &BTreeMap<String, (usize, String)>,
+    ) -> BTreeMap<String, Producer<'_>> {
+        inputs
+            .iter()
+            .map(|(input, (producer, output))| {
+                let node = &self.graph.nodes[*producer];
+                let producer = Producer {
+                    op: node.op,
+                    label: node.label(),
+                    items: node.output_items.get(output.as_str()).copied(),
+                    local: &node.local,
+                };
+                (input.clone(), producer)
+            })
+            .collect()
+    }
+
+    /// A parameter error of the node placed in its fields.
+    fn node_params_error(&self, spec: &NodeSpec, error: super::op::ParamsError) -> Diagnostic {
+        let fields_item = Item {
+            value: Value::Table(spec.fields.clone()),
+            span: spec.name_span,
+        };
+        self.params_error(spec.name.as_str(), spec.name_span, &fields_item, error)
     }
 
     fn params_error(

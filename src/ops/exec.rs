@@ -209,93 +209,14 @@ impl TypedOp for Exec {
     }
 
     fn run(params: &ExecParams, context: &mut RunContext<'_>) -> Result<(), OpError> {
-        let work = context.work_dir().to_path_buf();
-        let inputs_dir = work.join("inputs");
-        let outputs_dir = work.join("outputs");
-        let run_dir = work.join("run");
-        for dir in [&inputs_dir, &outputs_dir, &run_dir] {
-            std::fs::create_dir_all(dir)?;
-        }
-        let mut input_paths = BTreeMap::new();
-        let names: Vec<String> = context.input_names().map(str::to_string).collect();
-        for name in names {
-            let dest = inputs_dir.join(&name);
-            context.materialize_input(&name, &dest)?;
-            input_paths.insert(name, dest);
-        }
-        let output_paths: BTreeMap<&String, PathBuf> = params
-            .outputs
-            .iter()
-            .map(|(name, path)| (name, outputs_dir.join(path)))
-            .collect();
-        for path in output_paths.values() {
-            if let Some(parent) = path.parent() {
-                std::fs::create_dir_all(parent)?;
-            }
-        }
+        let folders = work_folders(params, context)?;
         let argv: Vec<String> = params
             .argv
             .iter()
-            .map(|arg| expand(arg, &input_paths, &output_paths, &work))
+            .map(|arg| expand(arg, &folders.inputs, &folders.outputs, &folders.work))
             .collect::<Result<_, _>>()?;
-
-        let mut command = Command::new(&argv[0]);
-        command
-            .args(&argv[1..])
-            .current_dir(&run_dir)
-            .env_clear()
-            .env("PATH", DEFAULT_PATH)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            // Its own process group, so that the program and whatever it starts end together.
-            .process_group(0);
-        if let Some(allowed) = context.local["env_allowed"].as_object() {
-            for (name, value) in allowed {
-                command.env(name, value.as_str().unwrap_or_default());
-            }
-        }
-        for (name, value) in &params.env {
-            command.env(name, value);
-        }
-        let tmp = work.join("tmp");
-        std::fs::create_dir_all(&tmp)?;
-        command.env("TMPDIR", &tmp);
-        let mut ruleset = None;
-        if params.sandbox == SandboxMode::Landlock {
-            let read: Vec<PathBuf> = context.local["read_paths"]
-                .as_array()
-                .into_iter()
-                .flatten()
-                .filter_map(|p| p.as_str().map(PathBuf::from))
-                .collect();
-            let built = super::sandbox::ruleset(&work, &read).map_err(|e| {
-                OpError::new(format!(
-                    "cannot enforce the exec sandbox on this kernel: {e}"
-                ))
-                .with_hint(
-                    "the sandbox needs Landlock (ABI 3, Linux 6.2 or later, enabled in the \
-                         kernel's LSM list); to run this program with your full rights, set \
-                         `sandbox = \"none\"` on the node",
-                )
-            })?;
-            ruleset = Some(built);
-        }
-        // SAFETY: the closure runs between fork and exec and makes only system calls: prctl so
-        // that the program dies with gra-repro (even a SIGKILLed one; the spawning thread waits
-        // for the program, so it outlives it), and the two of `sandbox::enforce`, whose rules
-        // were built (and allocated) before the fork.
-        unsafe {
-            command.pre_exec(move || {
-                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
-                    return Err(std::io::Error::last_os_error());
-                }
-                match ruleset.take() {
-                    Some(ruleset) => super::sandbox::enforce(ruleset),
-                    None => Ok(()),
-                }
-            });
-        }
+        let mut command = program_command(params, context, &argv, &folders)?;
+        confine(params, context, &folders.work, &mut command)?;
         context.log(format!("$ {}", argv.join(" ")));
         let child = command.spawn().map_err(|e| {
             OpError::new(format!("cannot start `{}`: {e}", argv[0]))
@@ -327,22 +248,157 @@ impl TypedOp for Exec {
             }
             return Err(error);
         }
-        for (name, path) in &output_paths {
-            if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink()) {
-                return Err(OpError::new(format!(
-                    "output `{name}` ({}) is a symbolic link; an output must be the file or \
-                     folder itself",
-                    path.display()
-                )));
-            }
-            if path.is_dir() {
-                context.put_output_dir(name, path)?;
-            } else if path.is_file() {
-                context.put_output_file(name, path)?;
-            }
-        }
-        Ok(())
+        store_outputs(context, &folders.outputs)
     }
+}
+
+/// The node's private folder: the inputs materialised under `inputs/`, the outputs' paths
+/// under `outputs/` (their parent folders made), and `run/`, where the program starts.
+struct WorkFolders<'p> {
+    work: PathBuf,
+    inputs: BTreeMap<String, PathBuf>,
+    outputs: BTreeMap<&'p String, PathBuf>,
+    run: PathBuf,
+}
+
+/// Makes the work folder's layout and materialises the inputs read-only in it.
+fn work_folders<'p>(
+    params: &'p ExecParams,
+    context: &mut RunContext<'_>,
+) -> Result<WorkFolders<'p>, OpError> {
+    let work = context.work_dir().to_path_buf();
+    let inputs_dir = work.join("inputs");
+    let outputs_dir = work.join("outputs");
+    let run_dir = work.join("run");
+    for dir in [&inputs_dir, &outputs_dir, &run_dir] {
+        std::fs::create_dir_all(dir)?;
+    }
+    let mut input_paths = BTreeMap::new();
+    let names: Vec<String> = context.input_names().map(str::to_string).collect();
+    for name in names {
+        let dest = inputs_dir.join(&name);
+        context.materialize_input(&name, &dest)?;
+        input_paths.insert(name, dest);
+    }
+    let output_paths: BTreeMap<&String, PathBuf> = params
+        .outputs
+        .iter()
+        .map(|(name, path)| (name, outputs_dir.join(path)))
+        .collect();
+    for path in output_paths.values() {
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent)?;
+        }
+    }
+    Ok(WorkFolders {
+        work,
+        inputs: input_paths,
+        outputs: output_paths,
+        run: run_dir,
+    })
+}
+
+/// The program's command: started in `run/` with a cleared environment (the default PATH,
+/// the allowed variables passed through, the `env` values, `TMPDIR` in the work folder),
+/// stdin closed, stdout and stderr piped, leading its own process group.
+fn program_command(
+    params: &ExecParams,
+    context: &RunContext<'_>,
+    argv: &[String],
+    folders: &WorkFolders<'_>,
+) -> Result<Command, OpError> {
+    let mut command = Command::new(&argv[0]);
+    command
+        .args(&argv[1..])
+        .current_dir(&folders.run)
+        .env_clear()
+        .env("PATH", DEFAULT_PATH)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        // Its own process group, so that the program and whatever it starts end together.
+        .process_group(0);
+    if let Some(allowed) = context.local["env_allowed"].as_object() {
+        for (name, value) in allowed {
+            command.env(name, value.as_str().unwrap_or_default());
+        }
+    }
+    for (name, value) in &params.env {
+        command.env(name, value);
+    }
+    let tmp = folders.work.join("tmp");
+    std::fs::create_dir_all(&tmp)?;
+    command.env("TMPDIR", &tmp);
+    Ok(command)
+}
+
+/// Makes the program die with gra-repro and, unless `sandbox = "none"`, run in the Landlock
+/// sandbox of `work` (its rules built here, before the fork).
+fn confine(
+    params: &ExecParams,
+    context: &RunContext<'_>,
+    work: &Path,
+    command: &mut Command,
+) -> Result<(), OpError> {
+    let mut ruleset = None;
+    if params.sandbox == SandboxMode::Landlock {
+        let read: Vec<PathBuf> = context.local["read_paths"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|p| p.as_str().map(PathBuf::from))
+            .collect();
+        let built = super::sandbox::ruleset(work, &read).map_err(|e| {
+            OpError::new(format!(
+                "cannot enforce the exec sandbox on this kernel: {e}"
+            ))
+            .with_hint(
+                "the sandbox needs Landlock (ABI 3, Linux 6.2 or later, enabled in the \
+                     kernel's LSM list); to run this program with your full rights, set \
+                     `sandbox = \"none\"` on the node",
+            )
+        })?;
+        ruleset = Some(built);
+    }
+    // SAFETY: the closure runs between fork and exec and makes only system calls: prctl so
+    // that the program dies with gra-repro (even a SIGKILLed one; the spawning thread waits
+    // for the program, so it outlives it), and the two of `sandbox::enforce`, whose rules
+    // were built (and allocated) before the fork.
+    unsafe {
+        command.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            match ruleset.take() {
+                Some(ruleset) => super::sandbox::enforce(ruleset),
+                None => Ok(()),
+            }
+        });
+    }
+    Ok(())
+}
+
+/// Stores each declared output the program left (a folder or a file); one left as a
+/// symbolic link fails the node.
+fn store_outputs(
+    context: &mut RunContext<'_>,
+    outputs: &BTreeMap<&String, PathBuf>,
+) -> Result<(), OpError> {
+    for (name, path) in outputs {
+        if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink()) {
+            return Err(OpError::new(format!(
+                "output `{name}` ({}) is a symbolic link; an output must be the file or \
+                 folder itself",
+                path.display()
+            )));
+        }
+        if path.is_dir() {
+            context.put_output_dir(name, path)?;
+        } else if path.is_file() {
+            context.put_output_file(name, path)?;
+        }
+    }
+    Ok(())
 }
 
 fn expand(
