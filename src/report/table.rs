@@ -424,6 +424,12 @@ fn with_interval(value: f64, interval: Interval, decimals: usize, sign: bool) ->
 /// `None` where either cell is missing, with the paired interval when `intervals`.
 type ColumnDeltas = Vec<Option<(f64, Option<Interval>)>>;
 
+/// A row's reference row and its deltas per column, where it has a reference.
+type RowColumnDeltas = Option<(usize, ColumnDeltas)>;
+
+/// Each row's cells, written.
+type TextRows = Vec<Vec<String>>;
+
 /// What the rows' summary cells are made of, computed once for the table.
 struct Summaries {
     /// Each row's reference row for the delta.
@@ -431,7 +437,7 @@ struct Summaries {
     /// Each row's mean over its columns, where the table has a mean or a delta column.
     means: Vec<Option<f64>>,
     /// With `format.deltas = "columns"`, each row's reference and deltas where it has one.
-    column_deltas: Option<Vec<Option<(usize, ColumnDeltas)>>>,
+    column_deltas: Option<Vec<RowColumnDeltas>>,
     /// With `intervals`, each row's mean interval and delta interval.
     intervals: Option<Vec<(Interval, Option<Interval>)>>,
     /// Decimals of the mean and delta columns.
@@ -510,8 +516,8 @@ fn cell_texts_and_means(
     table: &TableData,
     column_pieces: &[Vec<Piece>],
     mean_field: Option<&str>,
-) -> Result<(Vec<Vec<String>>, Vec<Option<f64>>), String> {
-    let mut text_rows: Vec<Vec<String>> = Vec::new();
+) -> Result<(TextRows, Vec<Option<f64>>), String> {
+    let mut text_rows: TextRows = Vec::new();
     let mut means: Vec<Option<f64>> = Vec::new();
     for row in &table.rows {
         if row.cells.len() != table.column_labels.len() {
@@ -553,7 +559,7 @@ fn column_deltas(
     table: &TableData,
     references: &[Option<usize>],
     summary_field: Option<&str>,
-) -> Result<Option<Vec<Option<(usize, ColumnDeltas)>>>, String> {
+) -> Result<Option<Vec<RowColumnDeltas>>, String> {
     let (Some(name), DeltaPlacement::Columns) = (summary_field, table.format.deltas) else {
         return Ok(None);
     };

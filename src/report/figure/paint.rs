@@ -24,7 +24,17 @@ fn hex(rgb: [u8; 3]) -> String {
 trait Painter {
     fn rect(&mut self, x: f64, y: f64, size: (f64, f64), rgb: [u8; 3]);
     fn line(&mut self, from: (f64, f64), to: (f64, f64), rgb: [u8; 3]);
-    fn text(&mut self, at: (f64, f64), text: &str, size: f64, turn: (Anchor, bool), rgb: [u8; 3]);
+    fn text(&mut self, at: (f64, f64), text: &str, style: TextStyle);
+}
+
+/// How a text is written: its size, where its anchor is, whether it reads bottom to top, its
+/// colour.
+#[derive(Clone, Copy)]
+struct TextStyle {
+    size: f64,
+    anchor: Anchor,
+    vertical: bool,
+    rgb: [u8; 3],
 }
 
 /// An SVG document being written.
@@ -45,31 +55,25 @@ impl Painter for SvgPainter {
         ));
     }
 
-    fn text(
-        &mut self,
-        (x, y): (f64, f64),
-        text: &str,
-        size: f64,
-        (anchor, vertical): (Anchor, bool),
-        rgb: [u8; 3],
-    ) {
-        let anchor = match anchor {
+    fn text(&mut self, (x, y): (f64, f64), text: &str, style: TextStyle) {
+        let anchor = match style.anchor {
             Anchor::Start => "start",
             Anchor::Middle => "middle",
             Anchor::End => "end",
         };
-        let turn = if vertical {
+        let turn = if style.vertical {
             format!(" transform=\"rotate(-90 {x:.2} {y:.2})\"")
         } else {
             String::new()
         };
-        let fill = if rgb == INK {
+        let fill = if style.rgb == INK {
             String::new()
         } else {
-            format!(" fill=\"{}\"", hex(rgb))
+            format!(" fill=\"{}\"", hex(style.rgb))
         };
         self.0.push_str(&format!(
-            "<text x=\"{x:.2}\" y=\"{y:.2}\" font-size=\"{size}\" text-anchor=\"{anchor}\"{turn}{fill}>{}</text>\n",
+            "<text x=\"{x:.2}\" y=\"{y:.2}\" font-size=\"{}\" text-anchor=\"{anchor}\"{turn}{fill}>{}</text>\n",
+            style.size,
             xml_escape(text)
         ));
     }
@@ -111,14 +115,13 @@ impl Painter for RasterPainter {
         }
     }
 
-    fn text(
-        &mut self,
-        (x, y): (f64, f64),
-        text: &str,
-        size: f64,
-        (anchor, vertical): (Anchor, bool),
-        rgb: [u8; 3],
-    ) {
+    fn text(&mut self, (x, y): (f64, f64), text: &str, style: TextStyle) {
+        let TextStyle {
+            size,
+            anchor,
+            vertical,
+            rgb,
+        } = style;
         draw_text(&mut self.0, x, y, text, size, anchor, vertical, rgb);
     }
 }
@@ -150,7 +153,15 @@ impl Layout {
                     anchor,
                     vertical,
                     rgb,
-                } => painter.text((*x, *y), text, *size, (*anchor, *vertical), *rgb),
+                } => {
+                    let style = TextStyle {
+                        size: *size,
+                        anchor: *anchor,
+                        vertical: *vertical,
+                        rgb: *rgb,
+                    };
+                    painter.text((*x, *y), text, style)
+                }
             }
         }
     }
