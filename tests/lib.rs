@@ -22,5 +22,6 @@ mod replicates;
 mod run;
 mod schema;
 mod show_gc;
+mod slurm;
 mod train_ops;
 mod verify;

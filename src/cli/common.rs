@@ -21,6 +21,8 @@ pub enum Failure {
     Usage(String),
     /// The work ran and something failed.
     Failed(String),
+    /// A signal ended the work early (exit 130, as a shell reports SIGINT).
+    Interrupted(String),
 }
 
 impl Failure {
@@ -33,6 +35,10 @@ impl Failure {
             Failure::Failed(message) => {
                 eprint!("{}", with_newline(&message));
                 ExitCode::from(EXIT_FAILED)
+            }
+            Failure::Interrupted(message) => {
+                eprint!("{}", with_newline(&message));
+                ExitCode::from(130)
             }
         }
     }

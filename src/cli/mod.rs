@@ -6,6 +6,7 @@ mod camera;
 mod common;
 mod diff;
 mod episode;
+mod executor;
 mod gc;
 mod ops;
 mod plan;
@@ -13,6 +14,7 @@ mod robot;
 mod run;
 mod schema;
 mod show;
+mod slurm_job;
 mod store;
 mod verify;
 mod world;
@@ -62,6 +64,8 @@ pub enum Command {
         /// Re-hash every object a cache hit names (by default presence and size are checked).
         #[arg(long)]
         paranoid: bool,
+        #[command(flatten)]
+        executor: executor::ExecutorArgs,
     },
     /// Show what would run, what is cached, and why.
     Plan {
@@ -155,6 +159,9 @@ pub enum Command {
         #[command(subcommand)]
         command: world::WorldCommand,
     },
+    /// What a Slurm job of `run --executor slurm` runs: builds one node of the store's jobs/.
+    #[command(hide = true)]
+    SlurmJob { name: String },
 }
 
 /// Entry point of the binary.
@@ -196,7 +203,8 @@ pub fn main() -> ExitCode {
             ref resolve,
             json,
             paranoid,
-        } => run::run(&cli, file, resolve, cli.jobs, json, paranoid),
+            ref executor,
+        } => run::run(&cli, file, resolve, executor, json, paranoid),
         Command::Plan {
             ref file,
             ref resolve,
@@ -244,6 +252,7 @@ pub fn main() -> ExitCode {
         Command::Camera { ref command } => camera::camera(command),
         Command::Episode { ref command } => episode::episode(command),
         Command::World { ref command } => world::world(command),
+        Command::SlurmJob { ref name } => slurm_job::slurm_job(&cli, name),
     };
     match result {
         Ok(code) => code,

@@ -1,17 +1,22 @@
 //! `gra-repro run FILE`: build a table or a recipe and print it.
 //!
 //! `--json` prints one object: `{"executed": N, "cached": N, "failed": N, "skipped": N,
-//! "table": {…} | null, "nodes": [{"label", "op", "status", "key", "outputs"}]}`; the integer
-//! fields are stable for scripts. A table whose printed output the store cannot give back
+//! "submitted": N, "queued": N, "table": {…} | null, "nodes": [{"label", "op", "status", "key",
+//! "job", "outputs"}]}`; the integer fields are stable for scripts (`submitted`: Slurm jobs this run
+//! submitted; `queued`: nodes whose jobs had not ended when a `--detach` run returned; a node's
+//! `status` is `cached`, `executed`, `failed`, `skipped`, `submitted` or `not_requested`; `job`
+//! the Slurm job id that ran it, or null). A table whose printed output the store cannot give back
 //! (damaged, deleted) fails with exit 1; the read moved the object aside, so the next run
 //! rebuilds it. `--paranoid` re-hashes every object a cache hit names.
 
 use super::common::{
     CommandResult, Failure, display, json_text, load, open_store, print_data, store_failure,
 };
+use super::executor::{Executor, ExecutorArgs, choose};
 use super::{Cli, ResolveArgs};
 use crate::engine::execute::{ExecuteOptions, Execution, NodeStatus, execute, format_duration};
 use crate::engine::plan::remember_labels;
+use crate::engine::slurm::{SlurmOptions, execute_slurm};
 use crate::engine::target::{Target, TargetKind};
 use crate::store::{RunRecord, Store};
 use std::path::Path;
@@ -22,26 +27,36 @@ pub fn run(
     cli: &Cli,
     file: &Path,
     resolve: &ResolveArgs,
-    jobs: usize,
+    executor: &ExecutorArgs,
     json: bool,
     paranoid: bool,
 ) -> CommandResult {
     let registry = crate::ops::registry();
+    let executor = choose(file, executor)?;
     let target = load(&registry, file, resolve)?;
     let store = open_store(cli, Some(file))?;
     let display = display(cli, json);
     let started = Instant::now();
-    let execution = execute(
-        &target.graph,
-        None,
-        &registry,
-        &store,
-        &ExecuteOptions {
-            jobs,
-            display: &display,
-            paranoid,
-        },
-    );
+    let options = ExecuteOptions {
+        jobs: cli.jobs,
+        display: &display,
+        paranoid,
+    };
+    let execution = match &executor {
+        Executor::Local => execute(&target.graph, None, &registry, &store, &options),
+        Executor::Slurm { settings, detach } => execute_slurm(
+            &target.graph,
+            None,
+            &registry,
+            &store,
+            &options,
+            &SlurmOptions {
+                settings,
+                detach: *detach,
+            },
+        )
+        .map_err(|e| Failure::Failed(format!("error: the Slurm executor: {e}")))?,
+    };
     // A run served wholly from the cache only reads; on a read-only store it is not recorded.
     let only_read = execution.executed() == 0 && execution.failed() == 0;
     // The labels and the run record are written while the result is rendered (both only
@@ -84,6 +99,22 @@ pub fn run(
             execution.skipped(),
             format_duration(elapsed)
         );
+        if matches!(executor, Executor::Slurm { .. }) {
+            eprintln!("submitted {} Slurm job(s)", execution.submitted);
+        }
+        if execution.still_queued() > 0 {
+            eprintln!(
+                "{} node(s) still queued in Slurm; `gra-repro run {} --executor slurm` collects \
+                 them",
+                execution.still_queued(),
+                crate::recipe::sources::display_path(file)
+            );
+        }
+    }
+    if execution.interrupted {
+        return Err(Failure::Interrupted(
+            "interrupted: the Slurm jobs this run submitted were cancelled".into(),
+        ));
     }
     // The process ends after this command: freeing a large graph and its results node by
     // node would only delay the exit (a tenth of a cached 1,000-node run).
@@ -115,6 +146,7 @@ fn status_name(status: &NodeStatus) -> &'static str {
         NodeStatus::Failed { .. } => "failed",
         NodeStatus::Skipped { .. } => "skipped",
         NodeStatus::NotRequested => "not_requested",
+        NodeStatus::Submitted { .. } => "submitted",
     }
 }
 
@@ -245,6 +277,7 @@ fn json_report(
                 "op": node.op,
                 "status": status_name(&result.status),
                 "key": result.key.map(|k| k.to_string()),
+                "job": result.job,
                 "outputs": result.outputs.iter().map(|(k, v)| (k.clone(), serde_json::Value::String(v.to_string()))).collect::<serde_json::Map<_, _>>(),
             })
         })
@@ -254,6 +287,8 @@ fn json_report(
         "cached": execution.cached(),
         "failed": execution.failed(),
         "skipped": execution.skipped(),
+        "submitted": execution.submitted,
+        "queued": execution.still_queued(),
         "table": table,
         "nodes": nodes,
     }))

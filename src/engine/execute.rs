@@ -9,6 +9,7 @@ use super::op::OpError;
 use super::progress::Display;
 use super::registry::Registry;
 use super::run_context::{Progress, RunContext};
+use super::schedule::Schedule;
 use crate::store::{Digest, Lookup, NodeRecord, Store, StoreError};
 use std::collections::BTreeMap;
 use std::sync::mpsc;
@@ -25,6 +26,8 @@ pub enum NodeStatus {
     Failed { error: String },
     /// Not run because an input failed.
     Skipped { because_of: usize },
+    /// Handed to a cluster as job `job`, not finished when the run returned (`--detach`).
+    Submitted { job: u64 },
     /// Not needed for what was asked.
     NotRequested,
 }
@@ -35,32 +38,47 @@ pub struct NodeResult {
     pub status: NodeStatus,
     pub key: Option<Digest>,
     pub outputs: BTreeMap<String, Digest>,
+    /// The cluster job that ran the node, if one did.
+    pub job: Option<u64>,
 }
 
 impl NodeResult {
-    fn pending() -> Self {
+    pub(crate) fn pending() -> Self {
         Self {
             status: NodeStatus::NotRequested,
             key: None,
             outputs: BTreeMap::new(),
+            job: None,
         }
     }
 
     /// The node of `key` taken from the store.
-    fn cached(key: Digest, record: NodeRecord) -> Self {
+    pub(crate) fn cached(key: Digest, record: NodeRecord) -> Self {
         Self {
             status: NodeStatus::Cached,
             key: Some(key),
             outputs: record.outputs,
+            job: None,
+        }
+    }
+
+    /// A node failed before its key was known (its cluster job ended early).
+    pub(crate) fn failed_unkeyed(error: String) -> Self {
+        Self {
+            status: NodeStatus::Failed { error },
+            key: None,
+            outputs: BTreeMap::new(),
+            job: None,
         }
     }
 
     /// The node of `key` failed with `error`.
-    fn failed(key: Digest, error: String) -> Self {
+    pub(crate) fn failed(key: Digest, error: String) -> Self {
         Self {
             status: NodeStatus::Failed { error },
             key: Some(key),
             outputs: BTreeMap::new(),
+            job: None,
         }
     }
 }
@@ -69,6 +87,10 @@ impl NodeResult {
 #[derive(Clone, Debug)]
 pub struct Execution {
     pub results: Vec<NodeResult>,
+    /// Cluster jobs this run submitted (0 for the local executor).
+    pub submitted: usize,
+    /// A signal ended the run early (the cluster executor cancelled its jobs).
+    pub interrupted: bool,
 }
 
 impl Execution {
@@ -83,6 +105,9 @@ impl Execution {
     }
     pub fn failed(&self) -> usize {
         self.count(|s| matches!(s, NodeStatus::Failed { .. }))
+    }
+    pub fn still_queued(&self) -> usize {
+        self.count(|s| matches!(s, NodeStatus::Submitted { .. }))
     }
     pub fn skipped(&self) -> usize {
         self.count(|s| matches!(s, NodeStatus::Skipped { .. }))
@@ -157,6 +182,8 @@ pub fn execute(
     });
     Execution {
         results: schedule.results,
+        submitted: 0,
+        interrupted: false,
     }
 }
 
@@ -166,103 +193,10 @@ pub fn threads_per_node(jobs: usize) -> usize {
     1.max(std::thread::available_parallelism().map_or(1, |n| n.get()) / jobs.max(1))
 }
 
-/// Which nodes may run: the results so far, each node's consumers and how many of its
-/// producers it still waits for, and the ready nodes (the lowest index last, so it pops first).
-struct Schedule {
-    needed: Vec<bool>,
-    results: Vec<NodeResult>,
-    waiting: Vec<usize>,
-    consumers: Vec<Vec<usize>>,
-    ready: Vec<usize>,
-}
-
-impl Schedule {
-    /// Nothing run yet: the needed nodes without inputs are ready.
-    fn new(graph: &Graph, wanted: Option<&[usize]>) -> Self {
-        let count = graph.nodes.len();
-        let mut needed = vec![wanted.is_none(); count];
-        if let Some(wanted) = wanted {
-            for &w in wanted {
-                for a in graph.ancestors(w) {
-                    needed[a] = true;
-                }
-            }
-        }
-        let mut waiting = vec![0; count];
-        let mut consumers: Vec<Vec<usize>> = vec![Vec::new(); count];
-        for (i, node) in graph.nodes.iter().enumerate() {
-            let mut producers: Vec<usize> = node.inputs.values().map(|(p, _)| *p).collect();
-            producers.sort();
-            producers.dedup();
-            waiting[i] = producers.len();
-            for p in producers {
-                consumers[p].push(i);
-            }
-        }
-        let ready: Vec<usize> = (0..count)
-            .filter(|&i| needed[i] && waiting[i] == 0)
-            .rev()
-            .collect();
-        Schedule {
-            needed,
-            results: (0..count).map(|_| NodeResult::pending()).collect(),
-            waiting,
-            consumers,
-            ready,
-        }
-    }
-
-    /// The digests of a ready node's inputs, from its producers' outputs.
-    fn inputs_of(&self, node: &GraphNode) -> BTreeMap<String, Digest> {
-        node.inputs
-            .iter()
-            .map(|(name, (producer, output))| {
-                (name.clone(), self.results[*producer].outputs[output])
-            })
-            .collect()
-    }
-
-    /// Records a node's result: a failure skips its dependents, anything else may make its
-    /// consumers ready.
-    fn finish(&mut self, index: usize, result: NodeResult) {
-        let failed = matches!(result.status, NodeStatus::Failed { .. });
-        self.results[index] = result;
-        if failed {
-            self.skip_dependents(index);
-        } else {
-            self.release(index);
-        }
-    }
-
-    fn release(&mut self, index: usize) {
-        for &c in &self.consumers[index] {
-            self.waiting[c] -= 1;
-            if self.waiting[c] == 0
-                && self.needed[c]
-                && matches!(self.results[c].status, NodeStatus::NotRequested)
-            {
-                // Keep the graph's order among ready nodes: lowest index runs first.
-                let position = self.ready.partition_point(|&r| r > c);
-                self.ready.insert(position, c);
-            }
-        }
-    }
-
-    fn skip_dependents(&mut self, index: usize) {
-        let mut stack = self.consumers[index].clone();
-        while let Some(c) = stack.pop() {
-            if self.needed[c] && matches!(self.results[c].status, NodeStatus::NotRequested) {
-                self.results[c].status = NodeStatus::Skipped { because_of: index };
-                stack.extend(self.consumers[c].iter().copied());
-            }
-        }
-    }
-}
-
 /// The record of `key` if it can serve as a cache hit. One that cannot (unreadable, naming
 /// another node, an output missing or resized, or re-hashed differently under `paranoid`) has
 /// been moved aside by the store; the node is rebuilt, with a warning.
-fn cached_record(
+pub(crate) fn cached_record(
     store: &Store,
     key: &Digest,
     node: &GraphNode,
@@ -284,7 +218,7 @@ fn cached_record(
 
 /// Computes a node under its store lock (taking the result another run just built, if one
 /// did), checks that every declared output was produced and stores its record.
-fn run_node(
+pub(crate) fn run_node(
     node: &GraphNode,
     key: Digest,
     inputs: BTreeMap<String, Digest>,
@@ -335,6 +269,7 @@ fn run_node(
         status: NodeStatus::Executed { wall_time_s },
         key: Some(key),
         outputs: run.outputs,
+        job: None,
     }
 }
 

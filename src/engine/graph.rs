@@ -8,6 +8,7 @@
 
 use super::op::{Determinism, Op, PrepareContext, Prepared, Producer, Signature};
 use super::registry::Registry;
+use super::resources::Resources;
 use crate::recipe::recipe_file::{NodeSpec, RecipeSpec};
 use crate::recipe::sources::Sources;
 use crate::recipe::suggestion::did_you_mean;
@@ -38,6 +39,9 @@ pub struct GraphNode {
     pub labels: Vec<String>,
     /// How many items (episodes, demos) each output will hold, where the op says.
     pub output_items: BTreeMap<String, usize>,
+    /// What the node asks of the machine that runs it (the op's defaults, the recipe's
+    /// overrides; the first label's where identical nodes merge). Outside the id and the key.
+    pub resources: Resources,
     /// The canonical JSON of `params`, computed once: every id and key hashes it.
     params_canonical: String,
 }
@@ -64,6 +68,40 @@ impl GraphNode {
             outputs: prepared.signature.outputs,
             determinism: prepared.determinism,
             output_items: prepared.output_items,
+            resources: prepared.resources,
+            labels: vec![label],
+        }
+    }
+
+    /// A node rebuilt outside a graph, from what a cluster job's specification carries: no
+    /// inputs connected (the job passes their digests to the key), default resources.
+    /// `params_canonical` is the coordinator's canonical text of `params`, taken as it is so
+    /// the job's key is the coordinator's byte for byte.
+    #[allow(clippy::too_many_arguments)]
+    pub fn standalone(
+        op: &dyn Op,
+        params: serde_json::Value,
+        params_canonical: String,
+        run_params: serde_json::Value,
+        local: serde_json::Value,
+        outputs: Vec<String>,
+        determinism: Determinism,
+        label: String,
+    ) -> Self {
+        Self {
+            id: Digest([0; 32]),
+            params_canonical,
+            op: op.name(),
+            op_version: op.version(),
+            fingerprint: op.fingerprint(),
+            params,
+            run_params,
+            local,
+            inputs: BTreeMap::new(),
+            outputs,
+            determinism,
+            output_items: BTreeMap::new(),
+            resources: Resources::default(),
             labels: vec![label],
         }
     }
@@ -174,7 +212,8 @@ impl<'a> GraphBuilder<'a> {
         for name in order {
             let spec = &recipe.nodes[&name];
             let op = self.op_of(spec)?;
-            let prepared = self.prepare(op, spec)?;
+            let mut prepared = self.prepare(op, spec)?;
+            prepared.resources = prepared.resources.with_request(&spec.resources);
             self.check_input_names(spec, &prepared.signature)?;
             let inputs = self.connect_inputs(spec, &indices)?;
             op.check_inputs(&prepared.run_params, &self.producers(&inputs))

@@ -4,6 +4,7 @@
 //! Ops are written against [`TypedOp`] (a `Params` struct with serde and schemars); the engine
 //! sees them as `dyn` [`Op`] through a blanket adapter.
 
+use super::resources::Resources;
 use super::run_context::RunContext;
 use crate::recipe::value::PathStep;
 use schemars::JsonSchema;
@@ -79,6 +80,8 @@ pub struct Prepared {
     pub determinism: Determinism,
     /// How many items (episodes, demos) an output will hold, where the parameters say.
     pub output_items: BTreeMap<String, usize>,
+    /// What the node asks of the machine that runs it, before the recipe's overrides.
+    pub resources: Resources,
 }
 
 /// A parameter problem, placed at a path inside the node's fields.
@@ -218,6 +221,12 @@ pub trait TypedOp: Send + Sync + 'static {
     fn output_items(_params: &Self::Params) -> BTreeMap<String, usize> {
         BTreeMap::new()
     }
+    /// What a node of this op asks of the machine that runs it (cores, memory, GPUs, time,
+    /// whether it runs in the coordinating process); a recipe overrides it per node. Never
+    /// part of a key.
+    fn resources(_params: &Self::Params) -> Resources {
+        Resources::default()
+    }
     /// Whether [`TypedOp::check_inputs`] checks anything (the others skip re-reading their
     /// parameters at plan time).
     const CHECKS_INPUTS: bool = false;
@@ -276,6 +285,7 @@ impl<T: TypedOp> Op for Typed<T> {
             local,
             determinism: T::determinism(&typed),
             output_items: T::output_items(&typed),
+            resources: T::resources(&typed),
         })
     }
     fn check_inputs(

@@ -4,12 +4,37 @@
 //! Ctrl-C reaches. The handler only reads atomics and calls kill(2), signal(2) and raise(3),
 //! all async-signal-safe, then re-raises the signal with its default action.
 
-use std::sync::atomic::{AtomicI32, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 
 /// Groups tracked at once (more concurrent programs than this are not tracked).
 const SLOTS: usize = 256;
 
 static GROUPS: [AtomicI32; SLOTS] = [const { AtomicI32::new(0) }; SLOTS];
+
+/// Set while a coordinator must clean up before the process ends (cancel its cluster jobs):
+/// the first signal is then only recorded, a second one ends the process.
+static DEFERRED: AtomicBool = AtomicBool::new(false);
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// Until the guard is dropped, SIGINT and SIGTERM kill the tracked programs and set
+/// [`interrupted`] instead of ending the process; a second signal ends it.
+pub struct Deferred(());
+
+pub fn defer_termination() -> Deferred {
+    DEFERRED.store(true, Ordering::SeqCst);
+    Deferred(())
+}
+
+impl Drop for Deferred {
+    fn drop(&mut self) {
+        DEFERRED.store(false, Ordering::SeqCst);
+    }
+}
+
+/// Whether a signal arrived while termination was deferred.
+pub fn interrupted() -> bool {
+    INTERRUPTED.load(Ordering::SeqCst)
+}
 
 /// Tracks process group `pgid` until the guard is dropped.
 pub struct Registered(Option<usize>);
@@ -39,6 +64,9 @@ extern "C" fn on_termination(signal: libc::c_int) {
                 libc::kill(-pgid, libc::SIGKILL);
             }
         }
+    }
+    if DEFERRED.load(Ordering::SeqCst) && !INTERRUPTED.swap(true, Ordering::SeqCst) {
+        return;
     }
     // SAFETY: signal(2) and raise(3) are async-signal-safe; the default action ends the process.
     unsafe {

@@ -75,7 +75,11 @@ pub fn verify(
                 report.failures.push(format!("{}: {error}", node.label()));
                 continue;
             }
-            NodeStatus::Skipped { .. } | NodeStatus::NotRequested => continue,
+            NodeStatus::Skipped { .. }
+            | NodeStatus::NotRequested
+            | NodeStatus::Submitted { .. } => {
+                continue;
+            }
             NodeStatus::Cached | NodeStatus::Executed { .. } => report.rebuilt += 1,
         }
         // A node whose key differs from every stored one has different inputs or parameters

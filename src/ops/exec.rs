@@ -20,6 +20,7 @@
 //! written to, `{work}` the private folder.
 
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -100,6 +101,16 @@ impl TypedOp for Exec {
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
+    }
+
+    /// One core and 2 GiB; on a cluster the wall time covers `timeout_s` and a minute to
+    /// store the outputs.
+    fn resources(params: &ExecParams) -> Resources {
+        let mut resources = Resources::default();
+        if let Some(limit) = params.timeout_s {
+            resources.time_s = (limit.ceil() as u64).saturating_add(60);
+        }
+        resources
     }
 
     fn signature(params: &ExecParams) -> Signature {

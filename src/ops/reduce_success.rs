@@ -9,6 +9,7 @@
 //! state, which pairs it with the same trial of another row).
 
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
 use crate::report::statistics::wilson_interval;
 use crate::world::evaluate::{EvalResult, TrialOutcome};
@@ -110,6 +111,10 @@ impl TypedOp for ReduceSuccess {
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
+    }
+
+    fn resources(_params: &ReduceSuccessParams) -> Resources {
+        Resources::local()
     }
 
     fn signature(params: &ReduceSuccessParams) -> Signature {

@@ -5,6 +5,7 @@
 //! drawn, canonical JSON).
 
 use crate::engine::op::{OpError, Signature, TypedOp};
+use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
 use crate::report::figure::{Bar, BarChart, BarGroup, Figure, Series, render_raster, render_svg};
 use schemars::JsonSchema;
@@ -47,6 +48,10 @@ impl TypedOp for PreservationFigure {
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
+    }
+
+    fn resources(_params: &PreservationFigureParams) -> Resources {
+        Resources::local()
     }
 
     fn signature(_params: &PreservationFigureParams) -> Signature {

@@ -8,6 +8,7 @@
 
 use crate::artifact_formats::video_tree::read_video_tree;
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
 use crate::ops::model_tree::{read_dataset, read_model};
 use crate::policy::row_image;
@@ -57,6 +58,10 @@ impl TypedOp for Stage1Overlays {
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
+    }
+
+    fn resources(_params: &Stage1OverlaysParams) -> Resources {
+        Resources::local()
     }
 
     fn signature(_params: &Stage1OverlaysParams) -> Signature {

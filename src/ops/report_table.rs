@@ -3,6 +3,7 @@
 //! the cells a row declares `absent`, which are listed in `absent` and written as missing.
 
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
 use crate::engine::target::cell_input;
 use crate::report::table::{
@@ -45,6 +46,10 @@ impl TypedOp for ReportTable {
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
+    }
+
+    fn resources(_params: &ReportTableParams) -> Resources {
+        Resources::local()
     }
 
     fn signature(params: &ReportTableParams) -> Signature {

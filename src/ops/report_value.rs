@@ -3,6 +3,7 @@
 //! than typed in.
 
 use crate::engine::op::{OpError, Signature, TypedOp};
+use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -24,6 +25,10 @@ impl TypedOp for ReportValue {
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
+    }
+
+    fn resources(_params: &ReportValueParams) -> Resources {
+        Resources::local()
     }
 
     fn signature(_params: &ReportValueParams) -> Signature {

@@ -3,6 +3,7 @@
 //! editing one byte of it rebuilds what depends on it.
 
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
 use crate::recipe::compose::missing_file_hint;
 use schemars::JsonSchema;
@@ -26,6 +27,10 @@ impl TypedOp for Source {
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
+    }
+
+    fn resources(_params: &SourceParams) -> Resources {
+        Resources::local()
     }
 
     fn signature(_params: &SourceParams) -> Signature {

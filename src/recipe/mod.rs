@@ -18,6 +18,7 @@ pub mod overrides;
 pub mod parse;
 pub mod project;
 pub mod recipe_file;
+pub mod resources;
 pub mod sources;
 pub mod suggestion;
 pub mod table_file;

@@ -126,7 +126,27 @@ pub struct NodeFile {
     /// Inputs: input name → `node.output`.
     #[serde(default, rename = "in")]
     pub inputs: BTreeMap<String, String>,
+    /// What the node asks of the machine that runs it; never part of its key.
+    #[serde(default)]
+    pub resources: Option<ResourcesFile>,
     /// The op's parameters.
     #[serde(flatten)]
     pub params: BTreeMap<String, serde_json::Value>,
+}
+
+/// A node's `resources` table (read in [`super::resources`]); every field optional, the op's
+/// defaults filling the rest.
+#[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ResourcesFile {
+    /// Cores (Slurm `--cpus-per-task`), 1 to 4096.
+    pub cpus: Option<u32>,
+    /// Memory in GiB (Slurm `--mem`).
+    pub mem_gb: Option<f64>,
+    /// GPUs (Slurm `--gres=gpu:N`), 0 to 64.
+    pub gpus: Option<u32>,
+    /// Wall-time limit as Slurm writes it: `MM`, `MM:SS`, `HH:MM:SS`, `D-HH:MM:SS`.
+    pub time: Option<String>,
+    /// Run in the coordinating process even under a cluster executor.
+    pub local: Option<bool>,
 }

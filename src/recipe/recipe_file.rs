@@ -6,6 +6,7 @@ use super::diagnostic::Diagnostic;
 use super::interpolate::{resolve_namespace, substitute};
 use super::overrides::{Override, Target};
 use super::project::{DEFAULT_SCALE, find_project_root, scale_names, scale_path};
+use super::resources::{ResourceRequest, parse_resources};
 use super::sources::{FileId, Sources, Span};
 use super::suggestion::did_you_mean;
 use super::value::{Entry, Item, Table, Value};
@@ -45,6 +46,8 @@ pub struct NodeSpec {
     pub inputs: BTreeMap<String, InputRef>,
     /// The op's parameters, references substituted.
     pub fields: Table,
+    /// What the node asks of the machine that runs it (`resources = { … }`); never in a key.
+    pub resources: ResourceRequest,
 }
 
 /// An input: which node's which output, and where it was written.
@@ -333,9 +336,15 @@ fn resolve_node(
             );
         }
     }
+    let resources = match table.get("resources") {
+        Some(entry) => {
+            parse_resources(sources, &substitute(sources, namespace, &entry.item)?, name)?
+        }
+        None => ResourceRequest::default(),
+    };
     let mut fields = Table::default();
     for (key, field) in &table.entries {
-        if key == "op" || key == "in" {
+        if key == "op" || key == "in" || key == "resources" {
             continue;
         }
         fields.entries.insert(
@@ -353,6 +362,7 @@ fn resolve_node(
         op_span: op_item.span,
         inputs,
         fields,
+        resources,
     })
 }
 

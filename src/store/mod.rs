@@ -45,6 +45,7 @@ mod canonical_json;
 mod digest;
 mod error;
 mod gc;
+mod job_files;
 mod label_index;
 mod layout;
 mod lookup;

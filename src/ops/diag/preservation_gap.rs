@@ -9,6 +9,7 @@ use super::{
     PROBE_DETERMINISM, check_splits, default_splits, default_validation, mean_std, pick, split_rows,
 };
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
 use crate::episode::TrainingDataset;
 use crate::ops::model_tree::{read_dataset, read_model};
@@ -91,6 +92,10 @@ impl TypedOp for PreservationGap {
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
+    }
+
+    fn resources(_params: &PreservationGapParams) -> Resources {
+        Resources::training()
     }
 
     fn signature(_params: &PreservationGapParams) -> Signature {

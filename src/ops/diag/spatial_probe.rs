@@ -8,6 +8,7 @@ use super::{
     PROBE_DETERMINISM, check_splits, default_splits, default_validation, mean_std, pick, split_rows,
 };
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
 use crate::ops::model_tree::{read_dataset, read_model};
 use crate::policy::{
@@ -54,6 +55,10 @@ impl TypedOp for SpatialProbe {
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
+    }
+
+    fn resources(_params: &SpatialProbeParams) -> Resources {
+        Resources::training()
     }
 
     fn signature(_params: &SpatialProbeParams) -> Signature {

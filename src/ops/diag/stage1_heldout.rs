@@ -5,6 +5,7 @@
 //! waypoints (the floor a trained head must beat). Output `cell`.
 
 use crate::engine::op::{Determinism, OpError, Signature, TypedOp};
+use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
 use crate::ops::model_tree::{read_dataset, read_model};
 use crate::policy::row_image;
@@ -42,6 +43,10 @@ impl TypedOp for Stage1Heldout {
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
+    }
+
+    fn resources(_params: &Stage1HeldoutParams) -> Resources {
+        Resources::training()
     }
 
     fn signature(_params: &Stage1HeldoutParams) -> Signature {

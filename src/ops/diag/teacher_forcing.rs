@@ -5,6 +5,7 @@
 //! Output `cell`.
 
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
 use crate::episode::ActionStats;
 use crate::ops::model_tree::{read_dataset, read_model, stats_or};
@@ -54,6 +55,10 @@ impl TypedOp for TeacherForcing {
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
+    }
+
+    fn resources(_params: &TeacherForcingParams) -> Resources {
+        Resources::training()
     }
 
     fn signature(_params: &TeacherForcingParams) -> Signature {

@@ -9,6 +9,7 @@
 use crate::engine::op::{
     Determinism, OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp,
 };
+use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
 use crate::ops::model_tree::{read_model, stats_or};
 use crate::policy::TrainedPolicy;
@@ -153,6 +154,10 @@ impl TypedOp for ClosedLoop {
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
+    }
+
+    fn resources(_params: &ClosedLoopParams) -> Resources {
+        Resources::training()
     }
 
     fn signature(params: &ClosedLoopParams) -> Signature {

@@ -6,6 +6,7 @@
 
 use super::{TRAINING_DETERMINISM, located};
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
 use crate::ops::model_tree::{
     forward_progress, loss_summary, put_model, read_dataset, read_model, stats_or,
@@ -53,6 +54,10 @@ impl TypedOp for Bc {
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
+    }
+
+    fn resources(_params: &BcParams) -> Resources {
+        Resources::training()
     }
 
     fn signature(_params: &BcParams) -> Signature {

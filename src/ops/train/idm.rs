@@ -5,6 +5,7 @@
 
 use super::{TRAINING_DETERMINISM, at_field};
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
 use crate::ops::model_tree::{forward_progress, loss_summary, put_idm, read_dataset, read_model};
 use crate::policy::{IdmConfig, idm_episodes, train_idm};
@@ -19,6 +20,10 @@ impl TypedOp for Idm {
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
+    }
+
+    fn resources(_params: &IdmConfig) -> Resources {
+        Resources::training()
     }
 
     fn signature(_params: &IdmConfig) -> Signature {

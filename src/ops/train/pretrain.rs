@@ -5,6 +5,7 @@
 
 use super::{TRAINING_DETERMINISM, located};
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
 use crate::ops::model_tree::{forward_progress, loss_summary, put_model, read_dataset};
 use crate::policy::{
@@ -63,6 +64,10 @@ impl TypedOp for Pretrain {
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
+    }
+
+    fn resources(_params: &PretrainParams) -> Resources {
+        Resources::training()
     }
 
     fn signature(_params: &PretrainParams) -> Signature {

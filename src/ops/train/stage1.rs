@@ -5,6 +5,7 @@
 
 use super::{TRAINING_DETERMINISM, located};
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
+use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
 use crate::ops::model_tree::{
     forward_progress, loss_summary, put_model, read_dataset, read_model, read_stats,
@@ -42,6 +43,10 @@ impl TypedOp for Stage1 {
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
+    }
+
+    fn resources(_params: &Stage1Params) -> Resources {
+        Resources::training()
     }
 
     fn signature(_params: &Stage1Params) -> Signature {
