@@ -186,7 +186,7 @@ in = {{ model = "stage2.model", dataset = "heldout.out" }}
 op = "diag.preservation_gap"
 in = {{ model = "stage1.model", real = "real.out", syn = "syn.out" }}
 target = "delta_actions"
-splits = 2
+splits = {{ count = 2 }}
 probe = {{ steps = 40, hidden = 32 }}
 
 [node.heldout_waypoints]

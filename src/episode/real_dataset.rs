@@ -12,7 +12,6 @@ use super::Episode;
 use super::action_chunks::{ChunkParams, chunk_starts, episode_delta_actions, normalized_chunk};
 use super::action_normalization::{ActionStats, NormalizationParams};
 use super::error::EpisodeError;
-use super::frame_resize::resize_frames;
 use super::proprio::{PROPRIO_DIM, proprio_vector};
 use super::training_dataset::{DatasetInfo, DatasetKind, RealDataset, TrainingDataset};
 use crate::camera::Camera;
@@ -187,28 +186,23 @@ pub fn build_real_dataset(
                 continue;
             }
             samples.push((e, t));
-            dataset.episode_index.push(e as u32);
-            dataset.step_index.push(t as u32);
-            dataset.instruction_id.push(id);
+            let now = (path[t].filter(|_| waypoints.valid[t]))
+                .ok_or_else(|| not_in_front(episode, &path, t, params.horizon))?;
+            dataset.push_row(e, t, id, &waypoints.targets[t], now);
             for chunk_action in normalized_chunk(&actions, t, &params.chunk, &stats)? {
                 dataset.actions.extend_from_slice(&chunk_action);
             }
-            let now = (path[t].filter(|_| waypoints.valid[t]))
-                .ok_or_else(|| not_in_front(episode, &path, t, params.horizon))?;
-            (dataset.waypoints).extend(waypoints.targets[t].iter().map(|&x| x as f32));
-            dataset.ee_normalized.extend([now[0] as f32, now[1] as f32]);
             let step = &episode.steps[t];
             dataset
                 .proprio
                 .extend(proprio_vector(&step.ee_pose, step.gripper_width_m));
         }
     }
-    // Frames: the dominant cost, resized in parallel straight into the pixel column.
-    let frames: Vec<&RgbImage> = (samples.iter())
+    let frames: Vec<&RgbImage> = samples
+        .iter()
         .map(|&(e, t)| &episodes[e].steps[t].image)
         .collect();
-    let pixels = resize_frames(&frames, params.image_width, params.image_height);
-    dataset.pixels = pixels.into();
+    dataset.set_frames(&frames);
     Ok(dataset)
 }
 

@@ -9,7 +9,6 @@
 use super::action_chunks::{ChunkParams, chunk_starts, normalized_chunk};
 use super::action_normalization::{ActionStats, NormalizationParams};
 use super::error::EpisodeError;
-use super::frame_resize::resize_frames;
 use super::real_dataset::check_resolution;
 use super::training_dataset::{DatasetInfo, DatasetKind, SynDataset, TrainingDataset};
 use crate::geometry::{DEFAULT_HORIZON, waypoints_from_normalized};
@@ -155,11 +154,7 @@ pub fn build_syn_dataset(
                 continue;
             };
             samples.push((e, t));
-            dataset.episode_index.push(e as u32);
-            dataset.step_index.push(t as u32);
-            dataset.instruction_id.push(id);
-            (dataset.waypoints).extend(waypoints.targets[t].iter().map(|&x| x as f32));
-            dataset.ee_normalized.extend([now[0] as f32, now[1] as f32]);
+            dataset.push_row(e, t, id, &waypoints.targets[t], now);
             if let (Some(actions), Some(stats)) = (&video.pseudo_actions, &stats) {
                 for a in normalized_chunk(actions, t, &params.chunk, stats)? {
                     dataset.actions.extend_from_slice(&a);
@@ -167,11 +162,8 @@ pub fn build_syn_dataset(
             }
         }
     }
-    let frames: Vec<&RgbImage> = (samples.iter())
-        .map(|&(e, t)| &videos[e].frames[t])
-        .collect();
-    let pixels = resize_frames(&frames, params.image_width, params.image_height);
-    dataset.pixels = pixels.into();
+    let frames: Vec<&RgbImage> = samples.iter().map(|&(e, t)| &videos[e].frames[t]).collect();
+    dataset.set_frames(&frames);
     Ok(dataset)
 }
 

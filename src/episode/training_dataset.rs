@@ -169,6 +169,36 @@ impl TrainingDataset {
         id as u32
     }
 
+    /// Appends what every row holds, real or synthetic: its episode, step and instruction,
+    /// its waypoint targets y_t and the current EE position, both normalized image coordinates
+    /// (the other columns are the builder's).
+    pub fn push_row(
+        &mut self,
+        episode: usize,
+        step: usize,
+        instruction: u32,
+        waypoints: &[f64],
+        ee_now: [f64; 2],
+    ) {
+        self.episode_index.push(episode as u32);
+        self.step_index.push(step as u32);
+        self.instruction_id.push(instruction);
+        (self.waypoints).extend(waypoints.iter().map(|&x| x as f32));
+        self.ee_normalized
+            .extend([ee_now[0] as f32, ee_now[1] as f32]);
+    }
+
+    /// Fills the pixel column with one frame per row, resized (area, in parallel) to the
+    /// dataset's input size: the dominant cost of building a dataset.
+    pub fn set_frames(&mut self, frames: &[&crate::image::RgbImage]) {
+        self.pixels = super::frame_resize::resize_frames(
+            frames,
+            self.info.image_width,
+            self.info.image_height,
+        )
+        .into();
+    }
+
     /// An empty dataset with these dimensions.
     pub fn empty(info: DatasetInfo) -> Self {
         Self {

@@ -12,6 +12,8 @@ pub mod teacher_forcing;
 use crate::engine::op::{Determinism, OpError, ParamsError};
 use crate::episode::{EpisodeSplit, TrainingDataset, split_episodes};
 use crate::policy::ProbeConfig;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 /// Probe fits are float training (bitwise on one machine, not promised across CPUs): the means
 /// are compared within 5 % (a probe's error moves by less than its split-to-split spread).
@@ -20,36 +22,83 @@ pub const PROBE_DETERMINISM: Determinism = Determinism::MetricStable {
     rel: 0.05,
 };
 
-pub(crate) fn default_splits() -> usize {
+/// The probes' episode-level splits, one table of the two probe ops' parameters:
+/// `splits = { count = 5, validation_fraction = 0.2, seed = 0 }` (every field optional).
+#[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SplitConfig {
+    /// How many splits. Default 5 (paper).
+    #[serde(default = "default_count")]
+    pub count: usize,
+    /// Fraction of episodes in each validation split. Default 0.2.
+    #[serde(default = "default_validation")]
+    pub validation_fraction: f64,
+    /// Split `i` draws its episodes with seed `seed + i` (and its probe with the probe's seed
+    /// + i). Default 0.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn default_count() -> usize {
     5
 }
-pub(crate) fn default_validation() -> f64 {
+fn default_validation() -> f64 {
     0.2
 }
 
-/// Checks the split fields.
-pub(crate) fn check_splits(
-    splits: usize,
-    validation_fraction: f64,
-    probe: &ProbeConfig,
-) -> Result<(), ParamsError> {
-    if splits == 0 {
-        return Err(ParamsError::at("splits", "must be at least 1").with_hint("the paper uses 5"));
+impl Default for SplitConfig {
+    fn default() -> Self {
+        SplitConfig {
+            count: default_count(),
+            validation_fraction: default_validation(),
+            seed: 0,
+        }
     }
-    if !(validation_fraction > 0.0 && validation_fraction < 1.0) {
-        return Err(ParamsError::at("validation_fraction", "must be in (0, 1)"));
+}
+
+impl SplitConfig {
+    /// Checks the splits and the probe they fit, at `splits.…` and `probe`.
+    pub(crate) fn validate(&self, probe: &ProbeConfig) -> Result<(), ParamsError> {
+        if self.count == 0 {
+            return Err(
+                ParamsError::at_path(&["splits", "count"], "must be at least 1")
+                    .with_hint("the paper uses 5"),
+            );
+        }
+        if !(self.validation_fraction > 0.0 && self.validation_fraction < 1.0) {
+            return Err(ParamsError::at_path(
+                &["splits", "validation_fraction"],
+                "must be in (0, 1)",
+            ));
+        }
+        if probe.steps == 0 || probe.batch_size == 0 || probe.hidden == 0 {
+            return Err(ParamsError::at(
+                "probe",
+                "steps, batch_size and hidden must be at least 1",
+            ));
+        }
+        Ok(())
     }
-    if probe.steps == 0 || probe.batch_size == 0 || probe.hidden == 0 {
-        return Err(ParamsError::at(
-            "probe",
-            "steps, batch_size and hidden must be at least 1",
-        ));
+
+    /// Split `index` of `dataset`: its training rows, its validation rows, and the probe to
+    /// fit on it (`probe` with seed + `index`).
+    pub(crate) fn split(
+        &self,
+        dataset: &TrainingDataset,
+        index: usize,
+        probe: &ProbeConfig,
+    ) -> Result<(Vec<usize>, Vec<usize>, ProbeConfig), OpError> {
+        let (train, validation) = split_rows(dataset, self.seed, index, self.validation_fraction)?;
+        let probe = ProbeConfig {
+            seed: probe.seed.wrapping_add(index as u64),
+            ..probe.clone()
+        };
+        Ok((train, validation, probe))
     }
-    Ok(())
 }
 
 /// Episode-level split `index` of `dataset` (seed `seed + index`): rows on each side.
-pub(crate) fn split_rows(
+fn split_rows(
     dataset: &TrainingDataset,
     seed: u64,
     index: usize,

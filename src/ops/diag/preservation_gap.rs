@@ -5,9 +5,7 @@
 //! gap S→R − R→R is small for what the generator preserves (waypoints) and large for what it
 //! does not (Δactions). Output `cell`.
 
-use super::{
-    PROBE_DETERMINISM, check_splits, default_splits, default_validation, mean_std, pick, split_rows,
-};
+use super::{PROBE_DETERMINISM, SplitConfig, mean_std, pick};
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
 use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
@@ -34,15 +32,9 @@ pub enum ProbeTarget {
 #[serde(deny_unknown_fields)]
 pub struct PreservationGapParams {
     pub target: ProbeTarget,
-    /// Default 5 (paper).
-    #[serde(default = "default_splits")]
-    pub splits: usize,
-    /// Default 0.2.
-    #[serde(default = "default_validation")]
-    pub validation_fraction: f64,
-    /// Seed of split `i` is `seed + i`. Default 0.
+    /// The episode-level splits (default: five, a fifth of the episodes held out each).
     #[serde(default)]
-    pub seed: u64,
+    pub splits: SplitConfig,
     /// Default `backbone`.
     #[serde(default)]
     pub features: FeatureSource,
@@ -110,7 +102,7 @@ impl TypedOp for PreservationGap {
         params: &PreservationGapParams,
         _context: &PrepareContext,
     ) -> Result<serde_json::Value, ParamsError> {
-        check_splits(params.splits, params.validation_fraction, &params.probe)?;
+        params.splits.validate(&params.probe)?;
         Ok(serde_json::Value::Null)
     }
 
@@ -124,12 +116,8 @@ impl TypedOp for PreservationGap {
         let (real_x, real_y) = features_and_targets(&model, &real, params.target, params.features)?;
         let (syn_x, syn_y) = features_and_targets(&model, &syn, params.target, params.features)?;
         let (mut rr, mut sr, mut gap) = (Vec::new(), Vec::new(), Vec::new());
-        for s in 0..params.splits {
-            let (train, val) = split_rows(&real, params.seed, s, params.validation_fraction)?;
-            let probe = ProbeConfig {
-                seed: params.probe.seed.wrapping_add(s as u64),
-                ..params.probe.clone()
-            };
+        for s in 0..params.splits.count {
+            let (train, val, probe) = params.splits.split(&real, s, &params.probe)?;
             let (val_x, val_y) = (pick(&real_x, &val), pick(&real_y, &val));
             let r = train_probe(
                 &pick(&real_x, &train),
@@ -144,7 +132,7 @@ impl TypedOp for PreservationGap {
             gap.push(g.sigma_normalized_l1 - r.sigma_normalized_l1);
             ctx.progress(
                 (s + 1) as u64,
-                params.splits as u64,
+                params.splits.count as u64,
                 format!("split {}", s + 1),
             );
         }
@@ -159,7 +147,7 @@ impl TypedOp for PreservationGap {
                 "s_to_r_std": sr_std,
                 "gap_mean": gap_mean,
                 "gap_std": gap_std,
-                "splits": params.splits,
+                "splits": params.splits.count,
             }),
         )?;
         Ok(())

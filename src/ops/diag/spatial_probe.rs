@@ -4,9 +4,7 @@
 //! splits, the paper's unit), the same in pixels of the native camera, and the percentage of
 //! validation frames within `threshold_px` (10) pixels at the native resolution.
 
-use super::{
-    PROBE_DETERMINISM, check_splits, default_splits, default_validation, mean_std, pick, split_rows,
-};
+use super::{PROBE_DETERMINISM, SplitConfig, mean_std, pick};
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
 use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
@@ -20,15 +18,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SpatialProbeParams {
-    /// Episode-level splits. Default 5 (paper).
-    #[serde(default = "default_splits")]
-    pub splits: usize,
-    /// Fraction of episodes in each validation split. Default 0.2.
-    #[serde(default = "default_validation")]
-    pub validation_fraction: f64,
-    /// Seed of split `i` is `seed + i`. Default 0.
+    /// The episode-level splits (default: five, a fifth of the episodes held out each).
     #[serde(default)]
-    pub seed: u64,
+    pub splits: SplitConfig,
     /// Which frozen tokens: `backbone` (φ_v, default) or `projected`.
     #[serde(default)]
     pub features: FeatureSource,
@@ -73,7 +65,7 @@ impl TypedOp for SpatialProbe {
         params: &SpatialProbeParams,
         _context: &PrepareContext,
     ) -> Result<serde_json::Value, ParamsError> {
-        check_splits(params.splits, params.validation_fraction, &params.probe)?;
+        params.splits.validate(&params.probe)?;
         if params.threshold_px.is_nan() || params.threshold_px <= 0.0 {
             return Err(ParamsError::at("threshold_px", "must be positive"));
         }
@@ -97,12 +89,8 @@ impl TypedOp for SpatialProbe {
             f64::from(data.info.camera_height),
         );
         let (mut l1, mut l1_px, mut within) = (Vec::new(), Vec::new(), Vec::new());
-        for s in 0..params.splits {
-            let (train, val) = split_rows(&data, params.seed, s, params.validation_fraction)?;
-            let probe = ProbeConfig {
-                seed: params.probe.seed.wrapping_add(s as u64),
-                ..params.probe.clone()
-            };
+        for s in 0..params.splits.count {
+            let (train, val, probe) = params.splits.split(&data, s, &params.probe)?;
             let val_y = pick(&targets, &val);
             let result = train_probe(
                 &pick(&features, &train),
@@ -135,7 +123,7 @@ impl TypedOp for SpatialProbe {
             );
             ctx.progress(
                 (s + 1) as u64,
-                params.splits as u64,
+                params.splits.count as u64,
                 format!("split {} L1 {:.4}", s + 1, result.l1),
             );
         }
@@ -152,7 +140,7 @@ impl TypedOp for SpatialProbe {
                 "within_px_percent_mean": within_mean,
                 "within_px_percent_std": within_std,
                 "threshold_px": params.threshold_px,
-                "splits": params.splits,
+                "splits": params.splits.count,
                 "frames": data.len(),
             }),
         )?;
