@@ -1,9 +1,12 @@
 //! `gra-repro plan FILE`: what would run, what is cached, and for each node that must run,
-//! why. `--json`: `{"run": N, "cached": N, "nodes": [{"label", "op", "cached", "key",
-//! "reasons"}]}`.
+//! why, and for an `exec` node the command it would run (its argv as written, with `{in.…}`,
+//! `{out.…}` and `{work}` still to be filled in, shell-quoted). `--json`: `{"run": N,
+//! "cached": N, "nodes": [{"label", "op", "cached", "key", "reasons"}]}`, an `exec` node's
+//! entry with its `"argv"` too.
 
 use super::common::{CommandResult, load, open_store, print_json, store_failure};
 use super::{Cli, ResolveArgs};
+use crate::engine::graph::GraphNode;
 use crate::engine::plan::plan as plan_graph;
 use std::path::Path;
 use std::process::ExitCode;
@@ -20,13 +23,17 @@ pub fn plan(cli: &Cli, file: &Path, resolve: &ResolveArgs, json: bool) -> Comman
             .iter()
             .map(|e| {
                 let node = &target.graph.nodes[e.index];
-                serde_json::json!({
+                let mut entry = serde_json::json!({
                     "label": node.label(),
                     "op": node.op,
                     "cached": e.cached,
                     "key": e.key.map(|k| k.to_string()),
                     "reasons": e.reasons,
-                })
+                });
+                if let Some(argv) = exec_argv(node) {
+                    entry["argv"] = serde_json::json!(argv);
+                }
+                entry
             })
             .collect();
         print_json(&serde_json::json!({ "run": to_run, "cached": cached, "nodes": nodes }));
@@ -42,7 +49,57 @@ pub fn plan(cli: &Cli, file: &Path, resolve: &ResolveArgs, json: bool) -> Comman
             for reason in &entry.reasons {
                 println!("            {reason}");
             }
+            if let Some(argv) = exec_argv(node) {
+                // A script argument's own lines are indented with the rest; a shell reads
+                // them the same.
+                println!(
+                    "            $ {}",
+                    shell_words(&argv).replace('\n', "\n              ")
+                );
+            }
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The argv of an `exec` node, as its recipe wrote it.
+fn exec_argv(node: &GraphNode) -> Option<Vec<String>> {
+    if node.op != "exec" {
+        return None;
+    }
+    let argv = node.run_params.get("argv")?.as_array()?;
+    argv.iter()
+        .map(|a| a.as_str().map(str::to_string))
+        .collect()
+}
+
+/// The words joined as a POSIX shell reads them back: a word of only safe characters as it
+/// is, any other in single quotes (a `'` inside written `'\''`).
+fn shell_words(words: &[String]) -> String {
+    let safe = |c: char| c.is_ascii_alphanumeric() || "_-./:=@%+,{}".contains(c);
+    words
+        .iter()
+        .map(|word| {
+            if !word.is_empty() && word.chars().all(safe) {
+                word.clone()
+            } else {
+                format!("'{}'", word.replace('\'', "'\\''"))
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::shell_words;
+
+    #[test]
+    fn words_are_quoted_only_where_a_shell_needs_it() {
+        let words: Vec<String> = ["cp", "--", "{in.text}", "a b", "it's", ""]
+            .iter()
+            .map(|w| w.to_string())
+            .collect();
+        assert_eq!(shell_words(&words), "cp -- {in.text} 'a b' 'it'\\''s' ''");
+    }
 }
