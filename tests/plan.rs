@@ -37,9 +37,11 @@ fn plan_json_is_stable() {
 
 /// Recipe files of the project that only exist to be extended: they leave parameters or nodes
 /// to the files that extend them, so they do not resolve alone.
-const FRAGMENTS: [&str; 6] = [
+const FRAGMENTS: [&str; 8] = [
     "recipes/base.toml",
     "recipes/synthetic.toml",
+    "recipes/paper/base.toml",
+    "recipes/paper/synthetic.toml",
     "recipes/diagnostics/heldout_real.toml",
     "recipes/diagnostics/spatial_probe.toml",
     "recipes/diagnostics/teacher_forcing.toml",
@@ -185,4 +187,79 @@ fn cross_node_checks_fail_at_plan_time_at_the_field() {
         ));
     }
     insta::assert_snapshot!("plan_cross_node_checks", shown);
+}
+
+/// The paper-scale recipes (recipes/paper/) resolve the whole main table, five methods × three
+/// tasks, and `plan` shows the command of each external program: HaMeR, Mitty's fine-tuning and
+/// generation, OpenVLA-OFT's fine-tuning (Real-only, GRA's two stages). They cannot run here;
+/// the snapshot pins what they would run.
+#[test]
+fn paper_scale_recipes_plan_the_main_table_with_each_command() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let store = tempfile::tempdir().expect("temp dir");
+    let plan = |json: bool| {
+        let mut args = vec!["-q", "--store"];
+        let store = store.path().to_str().unwrap();
+        args.push(store);
+        args.extend(["plan", "--scale", "paper", "tables/paper_cluster.toml"]);
+        if json {
+            args.push("--json");
+        }
+        let output = std::process::Command::new(env!("CARGO_BIN_EXE_gra-repro"))
+            .args(&args)
+            .current_dir(root)
+            .env_remove("GRA_REPRO_STORE")
+            .env("NO_COLOR", "1")
+            .output()
+            .expect("the binary runs");
+        assert!(
+            output.status.success(),
+            "{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        String::from_utf8(output.stdout).expect("UTF-8")
+    };
+    let value: serde_json::Value = serde_json::from_str(&plan(true)).expect("JSON");
+    let nodes = value["nodes"].as_array().unwrap();
+    // 5 rows × 3 tasks, each with its policy, trial sheet, evaluation and cell.
+    let ending = |suffix: &str| {
+        nodes
+            .iter()
+            .filter(|n| n["label"].as_str().unwrap().ends_with(suffix))
+            .count()
+    };
+    assert_eq!(ending(" › policy"), 15);
+    assert_eq!(ending(" › eval"), 15);
+    // One Mitty adapter for the three tasks; one HaMeR run and one generation per task.
+    assert_eq!(ending(" › mitty_adapter"), 1);
+    assert_eq!(ending(" › hamer"), 3);
+    assert_eq!(ending(" › generate"), 3);
+    let mut shown = String::new();
+    for label in [
+        "DreamGen-style › Cube → Pad › hamer",
+        "DreamGen-style › Cube → Pad › mitty_adapter",
+        "DreamGen-style › Cube → Pad › generate",
+        "Real-only › Cube → Pad › policy",
+        "GRA › Cube → Pad › stage1",
+        "GRA › Cube → Pad › policy",
+    ] {
+        let label = format!("tables/paper_cluster.toml › {label}");
+        let node = nodes
+            .iter()
+            .find(|n| n["label"] == label.as_str())
+            .unwrap_or_else(|| panic!("no node {label}"));
+        shown.push_str(&format!("--- {label}\n"));
+        for word in node["argv"].as_array().expect("an exec node's argv") {
+            shown.push_str(word.as_str().unwrap());
+            shown.push('\n');
+        }
+    }
+    insta::assert_snapshot!("plan_paper_cluster_commands", shown);
+    // The text form shows the same commands, shell-quoted, under their nodes.
+    let text = plan(false);
+    assert!(text.starts_with("110 to run, 0 cached"), "{text}");
+    assert!(
+        text.contains("$ apptainer exec --nv --bind {work} --pwd /app"),
+        "{text}"
+    );
 }
