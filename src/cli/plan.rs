@@ -1,13 +1,16 @@
 //! `gra-repro plan FILE`: what would run, what is cached, and for each node that must run,
 //! why, and for an `exec` node the command it would run (its argv as written, with `{in.…}`,
-//! `{out.…}` and `{work}` still to be filled in, shell-quoted). `--json`: `{"run": N,
-//! "cached": N, "nodes": [{"label", "op", "cached", "key", "reasons"}]}`, an `exec` node's
-//! entry with its `"argv"` too.
+//! `{out.…}` and `{work}` still to be filled in, shell-quoted) and the resources it asks for
+//! (`engine::resources`: what a cluster executor requests, or `local`). `--json`: `{"run": N,
+//! "cached": N, "nodes": [{"label", "op", "cached", "key", "reasons", "resources": {"cpus",
+//! "mem_gb", "gpus", "time", "local"}}]}`, `time` as Slurm writes it, an `exec` node's entry
+//! with its `"argv"` too.
 
 use super::common::{CommandResult, load, open_store, print_json, store_failure};
 use super::{Cli, ResolveArgs};
 use crate::engine::graph::GraphNode;
 use crate::engine::plan::plan as plan_graph;
+use crate::engine::resources::Resources;
 use std::path::Path;
 use std::process::ExitCode;
 
@@ -29,6 +32,13 @@ pub fn plan(cli: &Cli, file: &Path, resolve: &ResolveArgs, json: bool) -> Comman
                     "cached": e.cached,
                     "key": e.key.map(|k| k.to_string()),
                     "reasons": e.reasons,
+                    "resources": {
+                        "cpus": node.resources.cpus,
+                        "mem_gb": node.resources.mem_gb,
+                        "gpus": node.resources.gpus,
+                        "time": node.resources.slurm_time(),
+                        "local": node.resources.local,
+                    },
                 });
                 if let Some(argv) = exec_argv(node) {
                     entry["argv"] = serde_json::json!(argv);
@@ -56,10 +66,30 @@ pub fn plan(cli: &Cli, file: &Path, resolve: &ResolveArgs, json: bool) -> Comman
                     "            $ {}",
                     shell_words(&argv).replace('\n', "\n              ")
                 );
+                println!("            resources: {}", describe(&node.resources));
             }
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `local`, or what a cluster executor requests: `8 cpus, 64 GiB, 1 GPU, 0-12:00:00`.
+fn describe(resources: &Resources) -> String {
+    if resources.local {
+        return "local".to_string();
+    }
+    let gpus = match resources.gpus {
+        0 => String::new(),
+        1 => ", 1 GPU".to_string(),
+        n => format!(", {n} GPUs"),
+    };
+    let cpus = if resources.cpus == 1 { "cpu" } else { "cpus" };
+    format!(
+        "{} {cpus}, {} GiB{gpus}, {}",
+        resources.cpus,
+        resources.mem_gb,
+        resources.slurm_time()
+    )
 }
 
 /// The argv of an `exec` node, as its recipe wrote it.
