@@ -191,8 +191,8 @@ fn cross_node_checks_fail_at_plan_time_at_the_field() {
 
 /// The paper-scale recipes (recipes/paper/) resolve the whole main table, five methods × three
 /// tasks, and `plan` shows the command of each external program: HaMeR, Mitty's fine-tuning and
-/// generation, OpenVLA-OFT's fine-tuning (Real-only, GRA's two stages). They cannot run here;
-/// the snapshot pins what they would run.
+/// generation, OpenVLA-OFT's fine-tuning (Real-only, GRA's two stages), with the resources a
+/// cluster executor would ask for. They cannot run here; the snapshot pins what they would run.
 #[test]
 fn paper_scale_recipes_plan_the_main_table_with_each_command() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -248,7 +248,7 @@ fn paper_scale_recipes_plan_the_main_table_with_each_command() {
             .iter()
             .find(|n| n["label"] == label.as_str())
             .unwrap_or_else(|| panic!("no node {label}"));
-        shown.push_str(&format!("--- {label}\n"));
+        shown.push_str(&format!("--- {label}\nresources {}\n", node["resources"]));
         for word in node["argv"].as_array().expect("an exec node's argv") {
             shown.push_str(word.as_str().unwrap());
             shown.push('\n');
@@ -262,4 +262,15 @@ fn paper_scale_recipes_plan_the_main_table_with_each_command() {
         text.contains("$ apptainer exec --nv --bind {work} --pwd /app"),
         "{text}"
     );
+    assert!(
+        text.contains("resources: 16 cpus, 128 GiB, 1 GPU, 1-00:00:00"),
+        "{text}"
+    );
+    // The copies of the lab's recordings and the trial sheets run where the coordinator runs.
+    let local = nodes
+        .iter()
+        .filter(|n| n["label"].as_str().unwrap().ends_with("_recordings"))
+        .inspect(|n| assert_eq!(n["resources"]["local"], true, "{n}"))
+        .count();
+    assert_eq!(local, 3 + 3 + 1 + 15);
 }
