@@ -201,7 +201,7 @@ fn paper_scale_recipes_plan_the_main_table_with_each_command() {
         let mut args = vec!["-q", "--store"];
         let store = store.path().to_str().unwrap();
         args.push(store);
-        args.extend(["plan", "--scale", "paper", "tables/paper_cluster.toml"]);
+        args.extend(["plan", "--scale", "paper", "tables/paper/main.toml"]);
         if json {
             args.push("--json");
         }
@@ -243,7 +243,7 @@ fn paper_scale_recipes_plan_the_main_table_with_each_command() {
         "GRA › Cube → Pad › stage1",
         "GRA › Cube → Pad › policy",
     ] {
-        let label = format!("tables/paper_cluster.toml › {label}");
+        let label = format!("tables/paper/main.toml › {label}");
         let node = nodes
             .iter()
             .find(|n| n["label"] == label.as_str())
