@@ -146,16 +146,9 @@ pub fn execute(
                 let inputs = schedule.inputs_of(node);
                 let key = node_key(node, &inputs);
                 // A cache hit needs no thread.
-                match cached_record(store, &key, node, options) {
-                    Ok(Some(record)) => {
-                        schedule.finish(index, NodeResult::cached(key, record));
-                        continue;
-                    }
-                    Ok(None) => {}
-                    Err(error) => {
-                        schedule.finish(index, NodeResult::failed(key, error.to_string()));
-                        continue;
-                    }
+                if let Some(result) = settled_by_store(store, key, node, options) {
+                    schedule.finish(index, result);
+                    continue;
                 }
                 running += 1;
                 let sender = sender.clone();
@@ -193,10 +186,25 @@ pub fn threads_per_node(jobs: usize) -> usize {
     1.max(std::thread::available_parallelism().map_or(1, |n| n.get()) / jobs.max(1))
 }
 
+/// The result of node `key` when the store settles it without running the op: a cache hit,
+/// or the error of a store that cannot be read.
+pub(crate) fn settled_by_store(
+    store: &Store,
+    key: Digest,
+    node: &GraphNode,
+    options: &ExecuteOptions<'_>,
+) -> Option<NodeResult> {
+    match cached_record(store, &key, node, options) {
+        Ok(Some(record)) => Some(NodeResult::cached(key, record)),
+        Ok(None) => None,
+        Err(error) => Some(NodeResult::failed(key, error.to_string())),
+    }
+}
+
 /// The record of `key` if it can serve as a cache hit. One that cannot (unreadable, naming
 /// another node, an output missing or resized, or re-hashed differently under `paranoid`) has
 /// been moved aside by the store; the node is rebuilt, with a warning.
-pub(crate) fn cached_record(
+fn cached_record(
     store: &Store,
     key: &Digest,
     node: &GraphNode,
@@ -232,10 +240,8 @@ pub(crate) fn run_node(
         Ok(lock) => lock,
         Err(error) => return NodeResult::failed(key, error.to_string()),
     };
-    match cached_record(store, &key, node, options) {
-        Ok(Some(record)) => return NodeResult::cached(key, record),
-        Ok(None) => {}
-        Err(error) => return NodeResult::failed(key, error.to_string()),
+    if let Some(result) = settled_by_store(store, key, node, options) {
+        return result;
     }
     let scratch = match store.scratch_dir() {
         Ok(scratch) => scratch,

@@ -27,7 +27,7 @@ pub use job_spec::run_job;
 pub use settings::SlurmSettings;
 
 use super::execute::{
-    ExecuteOptions, Execution, NodeResult, NodeStatus, cached_record, run_node, threads_per_node,
+    ExecuteOptions, Execution, NodeResult, NodeStatus, run_node, settled_by_store, threads_per_node,
 };
 use super::graph::Graph;
 use super::key::node_key;
@@ -193,16 +193,9 @@ impl<'a> Coordinator<'a> {
             let node = &self.graph.nodes[index];
             let inputs = self.schedule.inputs_of(node);
             let key = node_key(node, &inputs);
-            match cached_record(self.store, &key, node, self.options) {
-                Ok(Some(record)) => {
-                    self.finish(index, NodeResult::cached(key, record));
-                    continue;
-                }
-                Ok(None) => {}
-                Err(error) => {
-                    self.finish(index, NodeResult::failed(key, error.to_string()));
-                    continue;
-                }
+            if let Some(result) = settled_by_store(self.store, key, node, self.options) {
+                self.finish(index, result);
+                continue;
             }
             if node.resources.local {
                 self.local_running += 1;
