@@ -129,6 +129,18 @@ fn wait_for_job(project: &Project, state: &str) -> u64 {
     panic!("no job of the project reached {state} within 60 s");
 }
 
+/// File name → bytes of every file in `dir`.
+fn files(dir: &std::path::Path) -> BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(dir)
+        .expect("a readable folder")
+        .flatten()
+        .map(|e| {
+            let bytes = std::fs::read(e.path()).expect("a readable file");
+            (e.file_name().to_string_lossy().into_owned(), bytes)
+        })
+        .collect()
+}
+
 fn spawn(mut command: Command) -> Child {
     command
         .stdout(Stdio::piped())
@@ -348,4 +360,53 @@ fn an_interrupt_cancels_the_jobs_this_run_submitted() {
         );
         std::thread::sleep(Duration::from_millis(200));
     }
+}
+
+#[test]
+fn a_job_whose_node_was_built_elsewhere_meanwhile_changes_nothing() {
+    if !slurm_is_up() {
+        return;
+    }
+    let recipe = node("a", None, 0.0, 3, "");
+    let project = project_with(&recipe, "a.result");
+    // Submitted held, so that it cannot start before the local build.
+    let detached = slurm_run(&project, &["--detach", "--sbatch-arg=--hold"])
+        .output()
+        .unwrap();
+    assert!(detached.status.success(), "{}", stderr(&detached));
+    let local = project.run(&["run", "tables/t.toml", "--executor", "local"]);
+    assert!(local.status.success(), "{}", stderr(&local));
+    let records = project.store().join("v1/nodes");
+    let before = files(&records);
+    for name in job_names(&project) {
+        let ids = jobs_named(std::slice::from_ref(&name));
+        for (id, _) in ids.values().flatten() {
+            let released = Command::new("scontrol")
+                .args(["release", &id.to_string()])
+                .status();
+            assert!(released.is_ok_and(|s| s.success()));
+        }
+    }
+    // The held jobs now run, find their nodes in the store and write nothing.
+    let started = Instant::now();
+    loop {
+        let names = job_names(&project);
+        let jobs = jobs_named(&names);
+        if jobs
+            .values()
+            .flatten()
+            .all(|(_, state)| state == "COMPLETED")
+            && jobs.len() == names.len()
+        {
+            break;
+        }
+        assert!(started.elapsed() < Duration::from_secs(60), "{jobs:?}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let after = files(&records);
+    assert_eq!(before, after, "a record changed or appeared");
+    let collected = slurm_run(&project, &["--json"]).output().unwrap();
+    assert!(collected.status.success(), "{}", stderr(&collected));
+    let report: serde_json::Value = serde_json::from_slice(&collected.stdout).unwrap();
+    assert_eq!(report["cached"].as_u64(), Some(2), "{report}");
 }
