@@ -129,3 +129,70 @@ fn table_errors_point_into_the_table() {
         project.snapshot(&["run", "tables/bad.toml"])
     );
 }
+
+#[test]
+fn a_misspelt_resources_field_suggests_the_intended_one() {
+    check(
+        "error_resources_field",
+        "[node.a]\nop = \"exec\"\nargv = [\"true\"]\noutputs = { r = \"r\" }\nresources = { gpu = 1 }\n",
+    );
+}
+
+#[test]
+fn a_time_limit_slurm_cannot_read_is_placed_at_its_value() {
+    check(
+        "error_resources_time",
+        "[node.a]\nop = \"exec\"\nargv = [\"true\"]\noutputs = { r = \"r\" }\nresources = { cpus = 2, time = \"1:2:3:4\" }\n",
+    );
+}
+
+#[test]
+fn zero_cores_are_refused() {
+    check(
+        "error_resources_cpus",
+        "[node.a]\nop = \"exec\"\nargv = [\"true\"]\noutputs = { r = \"r\" }\nresources = { cpus = 0 }\n",
+    );
+}
+
+#[test]
+fn a_bad_project_file_and_detach_without_slurm_are_usage_errors() {
+    let project = words_project();
+    project.write(
+        "recipes/ok.toml",
+        "[node.a]\nop = \"exec\"\nargv = [\"touch\", \"{out.r}\"]\noutputs = { r = \"r\" }\n",
+    );
+    project.write("gra-repro.toml", "[executor.slurm]\npartiton = \"gpu\"\n");
+    let bad_file = project.snapshot(&["run", "recipes/ok.toml", "--executor", "slurm"]);
+    project.write("gra-repro.toml", "[executor]\nkind = \"local\"\n");
+    let detach = project.snapshot(&["run", "recipes/ok.toml", "--detach"]);
+    let poll = project.snapshot(&[
+        "run",
+        "recipes/ok.toml",
+        "--executor",
+        "slurm",
+        "--poll-interval",
+        "0",
+    ]);
+    assert!(!project.store().exists(), "an error touched the store");
+    insta::assert_snapshot!(
+        "error_executor_settings",
+        format!("{bad_file}\n{detach}\n{poll}")
+    );
+}
+
+#[test]
+fn the_slurm_executor_without_slurm_names_the_missing_client_and_the_fix() {
+    let project = words_project();
+    project.write(
+        "recipes/ok.toml",
+        "[node.a]\nop = \"exec\"\nargv = [\"touch\", \"{out.r}\"]\noutputs = { r = \"r\" }\n",
+    );
+    let output = project
+        .command(&["run", "recipes/ok.toml", "--executor", "slurm"])
+        .env("PATH", "/nonexistent")
+        .output()
+        .unwrap();
+    let text = crate::support::render(project.path(), &output);
+    assert!(text.starts_with("status: 1\n"), "{text}");
+    insta::assert_snapshot!("error_slurm_missing", text);
+}

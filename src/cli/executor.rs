@@ -111,7 +111,12 @@ pub fn choose(file: &Path, args: &ExecutorArgs) -> Result<Executor, Failure> {
     settings.validate().map_err(|why| {
         let place = path
             .as_ref()
-            .map(|p| format!(" ({} or the command line)", p.display()))
+            .map(|p| {
+                format!(
+                    " ({} or the command line)",
+                    crate::recipe::sources::display_path(p)
+                )
+            })
             .unwrap_or_default();
         Failure::Usage(format!("error: the Slurm settings{place}: {why}"))
     })?;

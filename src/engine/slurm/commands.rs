@@ -250,8 +250,8 @@ fn run_client(program: &str, args: &[String]) -> Result<String, String> {
     let output = Command::new(program).args(args).output().map_err(|e| {
         if e.kind() == std::io::ErrorKind::NotFound {
             format!(
-                "`{program}` is not on PATH: the Slurm executor needs Slurm's client tools \
-                 (Debian: `apt-get install slurm-client`), or run with `--executor local`"
+                "`{program}` is not on PATH: install Slurm's client tools (Debian: \
+                 `apt-get install slurm-client`), or run with `--executor local`"
             )
         } else {
             format!("cannot run `{program}`: {e}")
