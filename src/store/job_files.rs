@@ -18,16 +18,11 @@ impl Store {
         Ok(dir)
     }
 
-    /// Replaces job file `name` (a file name, no folder) with `bytes`; `mode` its permissions.
-    pub fn put_job_file(&self, name: &str, bytes: &[u8], mode: u32) -> Result<PathBuf, StoreError> {
-        let path = self.jobs_dir()?.join(name);
-        atomic_file::write_atomically(&self.tmp_dir(), "job", &path, bytes, mode)?;
-        Ok(path)
-    }
-
-    /// Replaces a read-only job file.
+    /// Replaces job file `name` (a file name, no folder) with `bytes`, read-only; its path.
     pub fn put_job_text(&self, name: &str, bytes: &[u8]) -> Result<PathBuf, StoreError> {
-        self.put_job_file(name, bytes, READ_ONLY_MODE)
+        let path = self.jobs_dir()?.join(name);
+        atomic_file::write_atomically(&self.tmp_dir(), "job", &path, bytes, READ_ONLY_MODE)?;
+        Ok(path)
     }
 
     /// The bytes of job file `name`, `None` if there is none.

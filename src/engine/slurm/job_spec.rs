@@ -87,10 +87,11 @@ pub fn log_file(name: &str, job: u64) -> String {
     format!("{name}.{job}.log")
 }
 
-/// The script `sbatch` runs: this binary's `slurm-job` command on the store.
+/// The script `sbatch` runs: this binary's `slurm-job` command on the store, as the one node
+/// of its process (`--jobs 1`, so the kernels' thread pools take every core of the job).
 pub fn job_script(program: &Path, store: &Path, name: &str, label: &str) -> String {
     format!(
-        "#!/bin/sh\n# gra-repro node {}\nexec {} --store {} --quiet slurm-job {}\n",
+        "#!/bin/sh\n# gra-repro node {}\nexec {} --store {} --quiet --jobs 1 slurm-job {}\n",
         label.replace('\n', " "),
         shell_quote(&program.display().to_string()),
         shell_quote(&store.display().to_string()),
@@ -218,7 +219,7 @@ mod tests {
             "t › n",
         );
         assert!(script.contains(r"exec '/opt/it'\''s/gra-repro' --store '/shared/store'"));
-        assert!(script.ends_with("slurm-job 'gra-1'\n"));
+        assert!(script.ends_with("--jobs 1 slurm-job 'gra-1'\n"));
     }
 
     #[test]

@@ -92,7 +92,6 @@ pub fn execute_slurm(
         store_root,
         live,
         jobs: BTreeMap::new(),
-        submitted: Vec::new(),
         cancelled: BTreeSet::new(),
         local_running: 0,
         interrupted: false,
@@ -116,8 +115,6 @@ struct Coordinator<'a> {
     live: BTreeMap<String, JobId>,
     /// Node index → its job.
     jobs: BTreeMap<usize, Job>,
-    /// The jobs this run submitted (what an interrupt cancels).
-    submitted: Vec<JobId>,
     /// Nodes whose jobs were cancelled because an input failed.
     cancelled: BTreeSet<usize>,
     local_running: usize,
@@ -322,7 +319,6 @@ impl<'a> Coordinator<'a> {
         self.options
             .display
             .line(&format!("    submitted {} as Slurm job {id}", node.label()));
-        self.submitted.push(id);
         self.jobs.insert(
             index,
             Job {
@@ -533,23 +529,18 @@ impl<'a> Coordinator<'a> {
     }
 
     /// The execution: nodes whose jobs are still queued (detached) are `Submitted`.
-    fn finish_results(&mut self) {
+    fn into_execution(mut self) -> Execution {
         for (index, job) in &self.jobs {
-            if matches!(
-                self.schedule.results[*index].status,
-                NodeStatus::NotRequested
-            ) {
-                self.schedule.results[*index].status = NodeStatus::Submitted { job: job.id };
-                self.schedule.results[*index].job = Some(job.id);
+            let result = &mut self.schedule.results[*index];
+            if matches!(result.status, NodeStatus::NotRequested) {
+                result.status = NodeStatus::Submitted { job: job.id };
+                result.job = Some(job.id);
             }
         }
-    }
-
-    fn into_execution(mut self) -> Execution {
-        self.finish_results();
         Execution {
             results: self.schedule.results,
-            submitted: self.submitted.len(),
+            // Adopted jobs were submitted by an earlier run.
+            submitted: self.jobs.values().filter(|job| !job.adopted).count(),
             interrupted: self.interrupted,
         }
     }
