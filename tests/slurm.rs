@@ -114,11 +114,24 @@ fn jobs_named(names: &[String]) -> BTreeMap<String, Vec<(u64, String)>> {
     jobs
 }
 
-/// Waits (up to 60 s) until one of the project's jobs is in `state`; its id.
-fn wait_for_job(project: &Project, state: &str) -> u64 {
+/// Waits (up to 60 s) until the job of node `node` (the last part of its label) is in
+/// `state`; its id. The node of a job is read from the specification the coordinator wrote.
+fn wait_for_job(project: &Project, node: &str, state: &str) -> u64 {
+    let suffix = format!(" › {node}");
     let started = Instant::now();
     while started.elapsed() < Duration::from_secs(60) {
-        let names = job_names(project);
+        let names: Vec<String> = job_names(project)
+            .into_iter()
+            .filter(|name| {
+                let spec = project.store().join(format!("v1/jobs/{name}.json"));
+                std::fs::read(spec)
+                    .ok()
+                    .and_then(|bytes| serde_json::from_slice::<serde_json::Value>(&bytes).ok())
+                    .is_some_and(|spec| {
+                        spec["label"].as_str().is_some_and(|l| l.ends_with(&suffix))
+                    })
+            })
+            .collect();
         for runs in jobs_named(&names).values() {
             if let Some((id, _)) = runs.iter().find(|(_, s)| s == state) {
                 return *id;
@@ -126,7 +139,7 @@ fn wait_for_job(project: &Project, state: &str) -> u64 {
         }
         std::thread::sleep(Duration::from_millis(200));
     }
-    panic!("no job of the project reached {state} within 60 s");
+    panic!("the job of node `{node}` did not reach {state} within 60 s");
 }
 
 /// File name → bytes of every file in `dir`.
@@ -209,7 +222,7 @@ fn a_cancelled_job_fails_its_node_with_slurms_state_and_skips_only_its_dependent
     .concat();
     let project = project_with(&recipe, "after.result");
     let run = spawn(slurm_run(&project, &["--json"]));
-    let id = wait_for_job(&project, "RUNNING");
+    let id = wait_for_job(&project, "slow", "RUNNING");
     let cancelled = Command::new("scancel").arg(id.to_string()).status();
     assert!(cancelled.is_ok_and(|s| s.success()));
     let output = run.wait_with_output().unwrap();
@@ -269,7 +282,7 @@ fn a_killed_coordinator_restarted_submits_no_node_twice_and_gives_the_same_table
     .concat();
     let project = project_with(&recipe, "c.result");
     let mut first = spawn(slurm_run(&project, &[]));
-    wait_for_job(&project, "RUNNING");
+    wait_for_job(&project, "a", "RUNNING");
     first.kill().unwrap();
     first.wait().unwrap();
     let second = slurm_run(&project, &["--json"]).output().unwrap();
@@ -337,7 +350,7 @@ fn an_interrupt_cancels_the_jobs_this_run_submitted() {
     }
     let project = project_with(&node("slow", None, 120.0, 1, ""), "slow.result");
     let run = spawn(slurm_run(&project, &[]));
-    let id = wait_for_job(&project, "RUNNING");
+    let id = wait_for_job(&project, "slow", "RUNNING");
     // SAFETY: kill(2) on the child's pid.
     unsafe {
         libc::kill(run.id() as i32, libc::SIGINT);
