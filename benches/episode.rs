@@ -4,14 +4,19 @@
 //! episode in the MCAP layout (zstd chunks, PNG frames of a synthetic tabletop with ±4 levels of
 //! uniform sensor noise, ~0.5 MB per frame like real camera PNGs), 10 Hz.
 //!
-//! - baseline: the official Python reader (`pip install mcap`) merely iterating every message
-//!   of the file (`benches/mcap_python_baseline.py`, median of 5 passes);
-//! - `iterate_messages`: the Rust scan doing the same work (every record, no decoding);
 //! - `read_and_build_rows`: `read_episode` (decode every frame, resample) +
-//!   `build_real_dataset` (96×96 frames, normalized L = 24 chunks, K = 8 waypoints);
+//!   `build_real_dataset` (96×96 frames, normalized L = 24 chunks, K = 8 waypoints, one row per
+//!   transition: `skip_idle = false`, so both sides build the same rows), against its baseline,
+//!   the official Python tools doing the same work (`benches/episode_rows_python_baseline.py`:
+//!   `mcap` + `mcap-ros2-support` decoding every message of the topics the rows need, PIL
+//!   decoding every frame, numpy for resampling, actions, statistics, chunks and waypoints, PIL
+//!   for the 96×96 area resize); medians of 5 passes, each from the path;
+//! - `iterate_messages`: the Rust scan of every record, against the Python `mcap` reader merely
+//!   iterating every message (`benches/mcap_python_baseline.py`);
 //! - `load_100_episode_dataset`: `TrainingDataset::load` of a 100-episode dataset file.
 //!
-//! Run: `cargo bench --bench episode` (the ratio lines need `python3` with `mcap`).
+//! Run: `cargo bench --bench episode` (the ratio lines need `python3` with `mcap`,
+//! `mcap-ros2-support`, `pillow` and `numpy`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use gra_repro::episode::mcap_scan::{ChunkView, scan_records};
@@ -27,9 +32,12 @@ use std::time::{Duration, Instant};
 const CAMERA: &str = "third_person";
 const REPEATS: usize = 5;
 
-/// The Python reader's passes over `file`: (messages, median time), or why it could not run.
-fn python_baseline(file: &Path) -> Result<(u64, Duration), String> {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/mcap_python_baseline.py");
+/// One of the Python baselines' passes over `file`: (its count under `count_key`, median time),
+/// or why it could not run.
+fn python_baseline(script: &str, file: &Path, count_key: &str) -> Result<(u64, Duration), String> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("benches")
+        .join(script);
     let output = Command::new("python3")
         .arg(&script)
         .arg(file)
@@ -51,7 +59,7 @@ fn python_baseline(file: &Path) -> Result<(u64, Duration), String> {
     if runs.is_empty() {
         return Err("no timings".into());
     }
-    Ok((value["messages"].as_u64().unwrap_or(0), median(runs)))
+    Ok((value[count_key].as_u64().unwrap_or(0), median(runs)))
 }
 
 fn median(mut runs: Vec<Duration>) -> Duration {
@@ -109,7 +117,10 @@ fn bench_episode(c: &mut Criterion) {
         size as f64 / (1u64 << 20) as f64,
         rayon::current_num_threads()
     );
-    let params = RealDatasetParams::default();
+    let params = RealDatasetParams {
+        skip_idle: false,
+        ..RealDatasetParams::default()
+    };
     let read_and_build = || {
         let (episode, _) = read_episode(&file, &ReadOptions::default()).expect("read");
         let camera = episode.camera.clone();
@@ -169,20 +180,34 @@ fn bench_episode(c: &mut Criterion) {
         ),
         Err(e) => println!("mcap_ros2 decode check skipped: {e}"),
     }
-    match python_baseline(&file) {
+    match python_baseline("mcap_python_baseline.py", &file, "messages") {
         Ok((python_messages, python)) => {
             assert_eq!(
                 python_messages, messages,
                 "both sides see the same messages"
             );
             println!(
-                "python mcap iter_messages: {:.1} ms → iterate speed-up {:.2}×, read + rows speed-up {:.2}×",
+                "python mcap iter_messages: {:.1} ms → iterate speed-up {:.2}×",
                 ms(python),
                 python.as_secs_f64() / rust_iterate.as_secs_f64(),
+            );
+        }
+        Err(why) => println!("python iterate baseline skipped: {why}"),
+    }
+    match python_baseline("episode_rows_python_baseline.py", &file, "rows") {
+        Ok((python_rows, python)) => {
+            assert_eq!(
+                python_rows as usize,
+                rows.len(),
+                "both sides build the same rows"
+            );
+            println!(
+                "python mcap + mcap_ros2 + PIL + numpy read + rows: {:.1} ms → read + rows speed-up {:.2}×",
+                ms(python),
                 python.as_secs_f64() / rust_full.as_secs_f64()
             );
         }
-        Err(why) => println!("python baseline skipped: {why}"),
+        Err(why) => println!("python rows baseline skipped: {why}"),
     }
 
     let mut group = c.benchmark_group("episode");
