@@ -38,20 +38,32 @@ def stamp(header):
     return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
 
 
+def wanted(topic):
+    """The topics the rows are built from (the reader decodes no others either)."""
+    return topic.endswith(("/image/compressed", "/camera_info")) or topic in (
+        "/tf_static",
+        "/robot/joint_states",
+        "/robot/ee_pose",
+        "/robot/gripper_width",
+        "/robot/action",
+    )
+
+
 def read_streams(path):
     """Every message of the topics the rows need, decoded; frames still compressed."""
     streams = {"image": [], "joints": [], "pose": [], "gripper": [], "action": []}
     camera = {}
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for _schema, channel, message, decoded in reader.iter_decoded_messages():
+        topics = [c.topic for c in reader.get_summary().channels.values() if wanted(c.topic)]
+        for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=topics):
             topic, t = channel.topic, message.log_time
             if topic.endswith("/image/compressed"):
                 streams["image"].append((t, decoded.data))
             elif topic.endswith("/camera_info"):
                 camera.setdefault("info", decoded)
             elif topic == "/tf_static":
-                camera.setdefault("tf", decoded.transforms)
+                camera.setdefault("tf", []).extend(decoded.transforms)
             elif topic == "/robot/joint_states":
                 streams["joints"].append((t, list(decoded.position)))
             elif topic == "/robot/ee_pose":
