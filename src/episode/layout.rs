@@ -16,14 +16,50 @@ pub const MESSAGE_ENCODING: &str = "cdr";
 pub const DEFAULT_CAMERA: &str = "third_person";
 
 pub const TOPIC_TF_STATIC: &str = "/tf_static";
+/// Link transforms per step (`tf2_msgs/msg/TFMessage`), from the joint states by FK.
+pub const TOPIC_TF: &str = "/tf";
+/// The URDF text (`std_msgs/msg/String`), once at the start, latched.
+pub const TOPIC_ROBOT_DESCRIPTION: &str = "/robot_description";
 pub const TOPIC_JOINT_STATES: &str = "/robot/joint_states";
 pub const TOPIC_EE_POSE: &str = "/robot/ee_pose";
 pub const TOPIC_GRIPPER_WIDTH: &str = "/robot/gripper_width";
 pub const TOPIC_ACTION: &str = "/robot/action";
 pub const TOPIC_INSTRUCTION: &str = "/instruction";
 
-/// The robot base frame: EE poses and camera extrinsics are expressed in it.
+/// The robot base frame of an episode without a usable URDF (and of layout version 1 files
+/// before the URDF's root link was used): EE poses and camera extrinsics are expressed in it.
+/// With a URDF the base frame is its root link (`fr3_link0`).
 pub const BASE_FRAME: &str = "base";
+
+/// The `offered_qos_profiles` channel metadata of a latched topic (`/robot_description`,
+/// `/tf_static`): history keep_last (1), depth 1, reliability reliable (1), durability
+/// transient_local (1), liveliness automatic (1), infinite durations, in the YAML form rosbag2
+/// writes (its key order; policies as numbers, the form Humble's rosbag2 reads and the form
+/// Jazzy's reads from an MCAP file, whose metadata version is 2; rosbags reads both).
+pub const LATCHED_QOS_PROFILES: &str = "- history: 1
+  depth: 1
+  reliability: 1
+  durability: 1
+  deadline:
+    sec: 9223372036
+    nsec: 854775807
+  lifespan:
+    sec: 9223372036
+    nsec: 854775807
+  liveliness: 1
+  liveliness_lease_duration:
+    sec: 9223372036
+    nsec: 854775807
+  avoid_ros_namespace_conventions: false";
+
+/// The channel metadata key rosbag2 keeps QoS profiles under.
+pub const QOS_METADATA_KEY: &str = "offered_qos_profiles";
+
+/// Whether a topic is latched (transient local): its channel carries
+/// [`LATCHED_QOS_PROFILES`], so `ros2 bag play` republishes it to late subscribers.
+pub fn is_latched(topic: &str) -> bool {
+    topic == TOPIC_TF_STATIC || topic == TOPIC_ROBOT_DESCRIPTION
+}
 
 /// Attachment names and media types.
 pub const URDF_ATTACHMENT: &str = "robot.urdf";

@@ -282,8 +282,9 @@ mod tests {
         let info = mcap_info_bytes(&bytes, Path::new("e.mcap")).unwrap();
         assert_eq!(info.profile, "ros2");
         assert!(info.has_summary);
-        // 20 steps × 5 streams + camera_info + tf + instruction.
-        assert_eq!(info.messages, 103);
+        // 20 steps × 5 streams + robot_description + camera_info + tf + instruction (the
+        // synthetic URDF describes no arm: no /tf).
+        assert_eq!(info.messages, 104);
         assert_eq!(info.duration_ns, 1_900_000_000);
         let image = info
             .channels
@@ -305,7 +306,7 @@ mod tests {
             "{text}"
         );
         let json = serde_json::to_value(&info).unwrap();
-        assert_eq!(json["messages"], 103);
+        assert_eq!(json["messages"], 104);
     }
 
     #[test]

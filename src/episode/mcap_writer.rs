@@ -1,6 +1,9 @@
 //! Writes episodes as MCAP files in the layout of [`super::layout`]: ROS 2 messages (CDR) on the
 //! layout's topics, the URDF and calibration TOML as attachments, [`EpisodeMeta`] as the
-//! `episode` metadata record. [`EpisodeWriter`] writes message by message at any log time (real
+//! `episode` metadata record. With a URDF that describes the recorded arm, a whole episode also
+//! carries what viewers need to draw the robot ([`super::robot_frames`]): `/robot_description`,
+//! the URDF's joint names (fingers included) on `/robot/joint_states`, its root link as the base
+//! frame, and the link transforms on `/tf` and `/tf_static`. [`EpisodeWriter`] writes message by message at any log time (real
 //! recorders jitter and drop; tests use that); [`write_episode`] writes a whole [`Episode`] on
 //! its control clock. Log times are `start_time_ns + time_ns`. The bytes are deterministic:
 //! same episode and options, same file (single-threaded zstd, no wall clock).
@@ -8,6 +11,7 @@
 use super::calibration_file::{CalibrationFile, CameraCalibration};
 use super::error::EpisodeError;
 use super::layout::*;
+use super::robot_frames::{LinkTransform, RobotFrames};
 use super::ros2_messages::*;
 use super::{Episode, EpisodeMeta};
 use crate::camera::Camera;
@@ -102,6 +106,8 @@ pub struct EpisodeWriter {
     channels: BTreeMap<String, u16>,
     sequences: BTreeMap<u16, u32>,
     calibration: CalibrationFile,
+    /// The `frame_id` of EE poses and joint states and the parent of camera extrinsics.
+    base_frame: String,
 }
 
 fn io_error(file: &Path, e: mcap::McapError) -> EpisodeError {
@@ -149,7 +155,13 @@ impl EpisodeWriter {
             channels: BTreeMap::new(),
             sequences: BTreeMap::new(),
             calibration: CalibrationFile { camera: Vec::new() },
+            base_frame: BASE_FRAME.to_string(),
         })
+    }
+
+    /// Sets the base frame (default [`BASE_FRAME`]); call it before writing poses or cameras.
+    pub fn set_base_frame(&mut self, frame: &str) {
+        self.base_frame = frame.to_string();
     }
 
     fn channel(&mut self, topic: &str, ty: Ros2Type) -> Result<u16, EpisodeError> {
@@ -165,9 +177,16 @@ impl EpisodeWriter {
                 ty.schema_text().as_bytes(),
             )
             .map_err(|e| io_error(&file, e))?;
+        let mut metadata = BTreeMap::new();
+        if is_latched(topic) {
+            metadata.insert(
+                QOS_METADATA_KEY.to_string(),
+                LATCHED_QOS_PROFILES.to_string(),
+            );
+        }
         let id = self
             .inner
-            .add_channel(schema, topic, MESSAGE_ENCODING, &BTreeMap::new())
+            .add_channel(schema, topic, MESSAGE_ENCODING, &metadata)
             .map_err(|e| io_error(&file, e))?;
         self.channels.insert(topic.to_string(), id);
         Ok(id)
@@ -276,7 +295,7 @@ impl EpisodeWriter {
         )?;
         let calibration = CameraCalibration::from_camera(camera_name, camera);
         let transform = TransformStamped {
-            header: self.header(time_ns, BASE_FRAME),
+            header: self.header(time_ns, &self.base_frame),
             child_frame_id: frame,
             translation_m: calibration.translation_m,
             rotation_xyzw: calibration.rotation_xyzw,
@@ -300,7 +319,7 @@ impl EpisodeWriter {
         positions_rad: &[f64],
     ) -> Result<(), EpisodeError> {
         let message = JointState {
-            header: self.header(time_ns, BASE_FRAME),
+            header: self.header(time_ns, &self.base_frame),
             name: names.to_vec(),
             position: positions_rad.to_vec(),
             velocity: Vec::new(),
@@ -324,7 +343,7 @@ impl EpisodeWriter {
         let t = base_T_ee.translation.vector;
         let q = base_T_ee.rotation.into_inner();
         let message = PoseStamped {
-            header: self.header(time_ns, BASE_FRAME),
+            header: self.header(time_ns, &self.base_frame),
             position_m: [t.x, t.y, t.z],
             orientation_xyzw: [q.i, q.j, q.k, q.w],
         };
@@ -353,6 +372,43 @@ impl EpisodeWriter {
             time_ns,
             &encode_float64_array(ACTION_LABEL, action),
         )
+    }
+
+    /// The URDF text on `/robot_description` (latched: its channel offers transient-local QoS).
+    pub fn write_robot_description(
+        &mut self,
+        time_ns: u64,
+        urdf: &str,
+    ) -> Result<(), EpisodeError> {
+        self.write_message(
+            TOPIC_ROBOT_DESCRIPTION,
+            Ros2Type::String,
+            time_ns,
+            &encode_string(urdf),
+        )
+    }
+
+    /// Link transforms on `topic` (`/tf` or `/tf_static`), all stamped `time_ns`.
+    pub fn write_link_transforms(
+        &mut self,
+        topic: &str,
+        time_ns: u64,
+        transforms: &[LinkTransform],
+    ) -> Result<(), EpisodeError> {
+        let messages: Vec<TransformStamped> = transforms
+            .iter()
+            .map(|t| {
+                let v = t.parent_T_child.translation.vector;
+                let q = t.parent_T_child.rotation.into_inner();
+                TransformStamped {
+                    header: self.header(time_ns, &t.parent),
+                    child_frame_id: t.child.clone(),
+                    translation_m: [v.x, v.y, v.z],
+                    rotation_xyzw: [q.i, q.j, q.k, q.w],
+                }
+            })
+            .collect();
+        self.write_message(topic, Ros2Type::TfMessage, time_ns, &encode_tf(&messages))
     }
 
     pub fn write_instruction(&mut self, time_ns: u64, text: &str) -> Result<(), EpisodeError> {
@@ -478,7 +534,9 @@ pub fn default_joint_names(count: usize) -> Vec<String> {
 }
 
 /// Writes a whole episode on its control clock (every stream at every step); `file` names it
-/// in errors.
+/// in errors. A URDF that describes the arm ([`RobotFrames::from_urdf`]) names the joints,
+/// gives the base frame and the link transforms; without one the joints are `joint1…N` in
+/// [`BASE_FRAME`] and there is no `/tf`.
 fn write_episode_bytes(
     file: &Path,
     episode: &Episode,
@@ -486,17 +544,40 @@ fn write_episode_bytes(
     options: &WriterOptions,
 ) -> Result<Vec<u8>, EpisodeError> {
     let mut writer = EpisodeWriter::new(file, options)?;
-    writer.write_camera(camera_name, 0, &episode.camera)?;
-    writer.write_instruction(0, &episode.meta.instruction)?;
     let joint_count = episode
         .steps
         .first()
         .map_or(0, |s| s.joint_positions_rad.len());
-    let names = default_joint_names(joint_count);
+    let robot = episode
+        .urdf
+        .as_deref()
+        .and_then(|urdf| RobotFrames::from_urdf(urdf, joint_count));
+    if let Some(urdf) = &episode.urdf {
+        writer.write_robot_description(0, urdf)?;
+    }
+    let names = match &robot {
+        Some(robot) => {
+            writer.set_base_frame(robot.base_frame());
+            writer.write_link_transforms(TOPIC_TF_STATIC, 0, &robot.fixed_transforms())?;
+            robot.joint_names()
+        }
+        None => default_joint_names(joint_count),
+    };
+    writer.write_camera(camera_name, 0, &episode.camera)?;
+    writer.write_instruction(0, &episode.meta.instruction)?;
     for step in &episode.steps {
         let t = step.time_ns;
+        let arm = &step.joint_positions_rad;
         writer.write_image(camera_name, t, &step.image)?;
-        writer.write_joint_state(t, &names, &step.joint_positions_rad)?;
+        match &robot {
+            Some(robot) => {
+                let positions = robot.joint_positions(arm, step.gripper_width_m);
+                writer.write_joint_state(t, &names, &positions)?;
+                let moving = robot.moving_transforms(arm, step.gripper_width_m);
+                writer.write_link_transforms(TOPIC_TF, t, &moving)?;
+            }
+            None => writer.write_joint_state(t, &names, arm)?,
+        }
         writer.write_ee_pose(t, &step.ee_pose)?;
         writer.write_gripper_width(t, step.gripper_width_m)?;
         writer.write_action(t, &step.action)?;
@@ -527,3 +608,6 @@ pub fn episode_to_mcap_bytes(
 ) -> Result<Vec<u8>, EpisodeError> {
     write_episode_bytes(Path::new("<memory>"), episode, camera_name, options)
 }
+
+#[cfg(test)]
+mod tests;

@@ -19,6 +19,7 @@ pub mod mcap_writer;
 pub mod proprio;
 pub mod real_dataset;
 pub mod resample;
+pub mod robot_frames;
 pub mod ros2_messages;
 pub mod syn_dataset;
 pub mod synthetic;

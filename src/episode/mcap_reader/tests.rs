@@ -379,9 +379,10 @@ fn a_flipped_byte_is_a_crc_error_and_random_damage_never_panics() {
             ..
         })
     ));
-    // A flipped byte inside the URDF attachment.
+    // A flipped byte inside the URDF attachment (the last copy of the URDF: the first is the
+    // `/robot_description` message).
     let mut damaged = bytes.clone();
-    let at = bytes.windows(9).position(|w| w == b"<robot na").unwrap();
+    let at = bytes.windows(9).rposition(|w| w == b"<robot na").unwrap();
     damaged[at + 3] ^= 0x01;
     assert!(matches!(
         read(&damaged, &ReadOptions::default()),
