@@ -92,6 +92,8 @@ struct Gathered {
     camera_info: Option<CameraInfo>,
     transforms: Vec<TransformStamped>,
     joints: Vec<Sample<Vec<f64>>>,
+    /// The names of each joint message, parallel to `joints` until `select_arm_joints`.
+    joint_names: Vec<Vec<String>>,
     poses: Vec<Sample<Isometry3<f64>>>,
     gripper: Vec<Sample<f64>>,
     actions: Vec<Sample<[f64; 7]>>,
@@ -262,6 +264,7 @@ fn store_message(
             stamp_ns: Some(m.header.stamp_ns),
             value: m.position,
         });
+        g.joint_names.push(m.name);
     } else if topic == TOPIC_EE_POSE {
         let m = PoseStamped::decode(data).map_err(|e| bad(e.to_string()))?;
         let pose =
@@ -370,10 +373,12 @@ fn camera_from(g: &Gathered, file: &Path, camera: &str) -> Result<Camera, Episod
         .as_ref()
         .ok_or_else(|| missing(file, &camera_info_topic(camera), g))?;
     let frame = camera_frame(camera);
+    let root = g.urdf.as_deref().and_then(urdf_root_link);
+    let is_base = |f: &str| f == BASE_FRAME || root.as_deref() == Some(f);
     let from_tf = g
         .transforms
         .iter()
-        .find(|t| t.child_frame_id == frame && t.header.frame_id == BASE_FRAME)
+        .find(|t| t.child_frame_id == frame && is_base(&t.header.frame_id))
         .and_then(|t| isometry(t.translation_m, t.rotation_xyzw));
     let from_file = g
         .calibration
@@ -420,6 +425,38 @@ fn camera_from(g: &Gathered, file: &Path, camera: &str) -> Result<Camera, Episod
         distortion,
         base_T_camera,
     })
+}
+
+/// Interim (until the reader takes a frame mapping): the URDF's root link, accepted as the base
+/// frame beside [`BASE_FRAME`].
+fn urdf_root_link(urdf: &str) -> Option<String> {
+    let robot = crate::robot::Robot::from_urdf_str(urdf).ok()?;
+    Some(robot.links[robot.root_link].name.clone())
+}
+
+/// Interim (until the reader takes a joint mapping): keeps of each joint message the arm
+/// chain's joints (the URDF's chain to its default tip link) by name, else its first N values;
+/// without a usable URDF every value.
+fn select_arm_joints(g: &mut Gathered) {
+    let Some(arm) = g.urdf.as_deref().and_then(|urdf| {
+        let robot = crate::robot::Robot::from_urdf_str(urdf).ok()?;
+        Some(robot.chain(robot.default_tip_link()).ok()?.variable_names)
+    }) else {
+        return;
+    };
+    for (sample, names) in g.joints.iter_mut().zip(&g.joint_names) {
+        let by_name: Option<Vec<f64>> = arm
+            .iter()
+            .map(|a| {
+                let i = names.iter().position(|n| n == a)?;
+                sample.value.get(i).copied()
+            })
+            .collect();
+        match by_name {
+            Some(values) => sample.value = values,
+            None => sample.value.truncate(arm.len()),
+        }
+    }
 }
 
 fn meta_from(g: &Gathered, file: &Path) -> Result<EpisodeMeta, EpisodeError> {
@@ -481,6 +518,7 @@ fn check_streams(
     }
     let camera = camera_from(g, file, camera_name)?;
     let meta = meta_from(g, file)?;
+    select_arm_joints(g);
     sort_and_check(&mut g.images, file, &image)?;
     sort_and_check(&mut g.joints, file, TOPIC_JOINT_STATES)?;
     sort_and_check(&mut g.poses, file, TOPIC_EE_POSE)?;
@@ -690,7 +728,10 @@ fn gap_error(run: &GapRun, grid: &[u64], t0: u64, rule: ResampleRule, file: &Pat
 /// Message counts of the layout topics read, and the names of the other topics.
 fn tally_topics(counts: &BTreeMap<String, usize>, camera_name: &str, report: &mut ReadReport) {
     for (topic, count) in counts {
-        let used = required_topics(camera_name).iter().any(|(t, _)| t == topic);
+        // Interim: the writer's viewer topics count as layout topics, not as foreign ones.
+        let used = required_topics(camera_name).iter().any(|(t, _)| t == topic)
+            || topic == TOPIC_TF
+            || topic == TOPIC_ROBOT_DESCRIPTION;
         if used {
             report.messages.insert(topic.clone(), *count);
         } else {

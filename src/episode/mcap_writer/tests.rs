@@ -2,6 +2,7 @@
 //! finger joints, `/robot_description` with its QoS, the base frame and the link transforms.
 
 use super::*;
+use crate::episode::mcap_reader::{ReadOptions, read_episode_bytes};
 use crate::episode::synthetic::{SyntheticSpec, synthetic_episode};
 use crate::robot::{FR3_URDF, Robot};
 
@@ -89,6 +90,24 @@ fn an_fr3_episode_carries_what_robot_state_publisher_needs() {
     };
     assert_eq!(link1(&first).0, "fr3_link0");
     assert_ne!(link1(&first).1, link1(&last).1, "the model moves");
+}
+
+#[test]
+fn an_fr3_episode_reads_back_as_written() {
+    let episode = fr3_episode();
+    let bytes = episode_to_mcap_bytes(&episode, DEFAULT_CAMERA, &WriterOptions::default()).unwrap();
+    let again = episode_to_mcap_bytes(&episode, DEFAULT_CAMERA, &WriterOptions::default()).unwrap();
+    assert_eq!(bytes, again, "deterministic");
+    let (back, _) =
+        read_episode_bytes(&bytes, Path::new("fr3.mcap"), &ReadOptions::default()).unwrap();
+    assert_eq!(back.steps.len(), episode.steps.len());
+    for (a, b) in back.steps.iter().zip(&episode.steps) {
+        assert_eq!(a.joint_positions_rad, b.joint_positions_rad);
+        assert_eq!(a.gripper_width_m, b.gripper_width_m);
+    }
+    let extrinsics =
+        back.camera.base_T_camera.to_homogeneous() - episode.camera.base_T_camera.to_homogeneous();
+    assert!(extrinsics.norm() < 1e-12);
 }
 
 #[test]
