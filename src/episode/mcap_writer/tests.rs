@@ -12,8 +12,11 @@ fn fr3_episode() -> Episode {
     episode
 }
 
-/// Every message of a file: (topic, channel metadata, log time, data).
-fn messages(bytes: &[u8]) -> Vec<(String, BTreeMap<String, String>, u64, Vec<u8>)> {
+/// One message: topic, channel metadata, log time, data.
+type Message = (String, BTreeMap<String, String>, u64, Vec<u8>);
+
+/// Every message of a file.
+fn messages(bytes: &[u8]) -> Vec<Message> {
     mcap::MessageStream::new(bytes)
         .unwrap()
         .map(|m| {
