@@ -9,6 +9,7 @@ mod concurrency;
 mod crash;
 mod diff;
 mod errors;
+mod export;
 mod fuzz_recipes;
 mod geometry_ops;
 mod inspect;

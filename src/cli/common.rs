@@ -4,8 +4,9 @@
 use super::{Cli, ResolveArgs};
 use crate::engine::progress::{Display, ProgressMode};
 use crate::engine::registry::Registry;
-use crate::engine::target::{Target, TargetOptions, load_target};
+use crate::engine::target::{Target, TargetKind, TargetOptions, load_target};
 use crate::recipe::project::find_project_root;
+use crate::recipe::suggestion::did_you_mean;
 use crate::store::Store;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -130,4 +131,73 @@ pub fn json_text(value: &impl serde::Serialize) -> String {
     let mut text = serde_json::to_string_pretty(value).expect("JSON values serialize");
     text.push('\n');
     text
+}
+
+/// The node a command names in a loaded file: `NODE` of a recipe, `ROW/COLUMN` (or `ROW` of a
+/// one-column table) or `table` of a table; a wrong name is a usage error with a did-you-mean.
+pub fn node_index(target: &Target, file: &str, rest: &str) -> Result<usize, Failure> {
+    let index = match &target.kind {
+        TargetKind::Recipe { nodes, .. } => *nodes.get(rest).ok_or_else(|| {
+            Failure::Usage(format!(
+                "error: `{file}` has no node `{rest}`; its nodes: {}{}",
+                nodes
+                    .keys()
+                    .map(String::as_str)
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                hint(did_you_mean(rest, nodes.keys().map(String::as_str)))
+            ))
+        })?,
+        TargetKind::Table {
+            spec,
+            cells,
+            report,
+        } => {
+            if rest == "table" {
+                *report
+            } else {
+                let (row, column) = rest.split_once('/').unwrap_or((rest, ""));
+                let r = spec
+                    .rows
+                    .iter()
+                    .position(|x| x.label == row)
+                    .ok_or_else(|| {
+                        Failure::Usage(format!(
+                            "error: `{file}` has no row `{row}`; its rows: {} (and `table`, the table itself){}",
+                            spec.rows.iter().map(|x| x.label.as_str()).collect::<Vec<_>>().join(", "),
+                            hint(did_you_mean(
+                                row,
+                                spec.rows.iter().map(|x| x.label.as_str())
+                            ))
+                        ))
+                    })?;
+                let c = if column.is_empty() && spec.column_labels.len() == 1 {
+                    0
+                } else {
+                    spec.column_labels.iter().position(|x| x == column).ok_or_else(|| {
+                        Failure::Usage(format!(
+                            "error: `{file}` has no column `{column}`; write `{file}:ROW/COLUMN`{}",
+                            hint(did_you_mean(column, spec.column_labels.iter().map(String::as_str)))
+                        ))
+                    })?
+                };
+                match &cells[r][c] {
+                    Some((index, _)) => *index,
+                    None => {
+                        return Err(Failure::Usage(format!(
+                            "error: row `{row}` of `{file}` lists column `{column}` as absent: no node fills it"
+                        )));
+                    }
+                }
+            }
+        }
+    };
+    Ok(index)
+}
+
+/// `\n\nhint: …` for a suggestion, or nothing.
+pub fn hint(suggestion: Option<String>) -> String {
+    suggestion
+        .map(|s| format!("\n\nhint: {s}"))
+        .unwrap_or_default()
 }

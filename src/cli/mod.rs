@@ -7,6 +7,7 @@ mod common;
 mod diff;
 mod episode;
 mod executor;
+mod export;
 mod gc;
 mod ops;
 mod plan;
@@ -107,6 +108,21 @@ pub enum Command {
         resolve: ResolveArgs,
         #[arg(long)]
         json: bool,
+    },
+    /// Copy one output of a built node out of the store under its real name, with a
+    /// provenance file beside it (`export recipe.toml teleop.episodes --to out/`).
+    Export {
+        file: PathBuf,
+        /// `NODE.OUTPUT` of a recipe, `ROW/COLUMN.OUTPUT` or `table.OUTPUT` of a table.
+        node_output: String,
+        /// The folder to write into (created if absent).
+        #[arg(long)]
+        to: PathBuf,
+        /// Replace files that already exist.
+        #[arg(long)]
+        force: bool,
+        #[command(flatten)]
+        resolve: ResolveArgs,
     },
     /// Write or check the JSON Schemas in schemas/.
     Schema {
@@ -236,6 +252,13 @@ pub fn main() -> ExitCode {
             ref resolve,
             json,
         } => show::show(&cli, target, resolve, json),
+        Command::Export {
+            ref file,
+            ref node_output,
+            ref to,
+            force,
+            ref resolve,
+        } => export::export(&cli, file, node_output, resolve, to, force),
         Command::Schema {
             write,
             check,

@@ -1,12 +1,12 @@
 //! `gra-repro show FILE:NODE | TABLE:ROW/COLUMN | KEY`: provenance — the chain of nodes, their
 //! parameters and digests, and the paths of their output objects.
 
-use super::common::{CommandResult, Failure, load, open_store, print_json, store_failure};
+use super::common::{
+    CommandResult, Failure, load, node_index, open_store, print_json, store_failure,
+};
 use super::{Cli, ResolveArgs};
 use crate::engine::plan::plan;
 use crate::engine::provenance::provenance;
-use crate::engine::target::TargetKind;
-use crate::recipe::suggestion::did_you_mean;
 use std::path::Path;
 use std::process::ExitCode;
 
@@ -20,56 +20,7 @@ pub fn show(cli: &Cli, target: &str, resolve: &ResolveArgs, json: bool) -> Comma
     let registry = crate::ops::registry();
     let path = Path::new(file);
     let loaded = load(&registry, path, resolve)?;
-    let index = match &loaded.kind {
-        TargetKind::Recipe { nodes, .. } => *nodes.get(rest).ok_or_else(|| {
-            Failure::Usage(format!(
-                "error: `{file}` has no node `{rest}`{}",
-                hint(did_you_mean(rest, nodes.keys().map(String::as_str)))
-            ))
-        })?,
-        TargetKind::Table {
-            spec,
-            cells,
-            report,
-        } => {
-            if rest == "table" {
-                *report
-            } else {
-                let (row, column) = rest.split_once('/').unwrap_or((rest, ""));
-                let r = spec
-                    .rows
-                    .iter()
-                    .position(|x| x.label == row)
-                    .ok_or_else(|| {
-                        Failure::Usage(format!(
-                            "error: `{file}` has no row `{row}`{}",
-                            hint(did_you_mean(
-                                row,
-                                spec.rows.iter().map(|x| x.label.as_str())
-                            ))
-                        ))
-                    })?;
-                let c = if column.is_empty() && spec.column_labels.len() == 1 {
-                    0
-                } else {
-                    spec.column_labels.iter().position(|x| x == column).ok_or_else(|| {
-                        Failure::Usage(format!(
-                            "error: `{file}` has no column `{column}`; write `{file}:ROW/COLUMN`{}",
-                            hint(did_you_mean(column, spec.column_labels.iter().map(String::as_str)))
-                        ))
-                    })?
-                };
-                match &cells[r][c] {
-                    Some((index, _)) => *index,
-                    None => {
-                        return Err(Failure::Usage(format!(
-                            "error: row `{row}` of `{file}` lists column `{column}` as absent: no node fills it"
-                        )));
-                    }
-                }
-            }
-        }
-    };
+    let index = node_index(&loaded, file, rest)?;
     let store = open_store(cli, Some(path))?;
     let entries = plan(&loaded.graph, &store).map_err(store_failure)?;
     let chain = provenance(&loaded.graph, &entries, index, &store);
@@ -97,12 +48,6 @@ pub fn show(cli: &Cli, target: &str, resolve: &ResolveArgs, json: bool) -> Comma
         }
     }
     Ok(ExitCode::SUCCESS)
-}
-
-fn hint(suggestion: Option<String>) -> String {
-    suggestion
-        .map(|s| format!("\n\nhint: {s}"))
-        .unwrap_or_default()
 }
 
 fn show_key(cli: &Cli, prefix: &str, json: bool) -> CommandResult {

@@ -6,7 +6,7 @@
 //! the same id and become one node. Its *key* (see [`super::key`]) replaces input ids by input
 //! content digests and is only known once the inputs are built.
 
-use super::op::{Determinism, Op, PrepareContext, Prepared, Producer, Signature};
+use super::op::{Determinism, Op, OutputFile, PrepareContext, Prepared, Producer, Signature};
 use super::registry::Registry;
 use super::resources::Resources;
 use crate::recipe::recipe_file::{NodeSpec, RecipeSpec};
@@ -34,6 +34,8 @@ pub struct GraphNode {
     /// Input name → (producing node, its output name).
     pub inputs: BTreeMap<String, (usize, String)>,
     pub outputs: Vec<String>,
+    /// What each output is on disk (its name when exported).
+    pub output_files: BTreeMap<String, OutputFile>,
     pub determinism: Determinism,
     /// Every place this node stands for, e.g. `tables/main.toml › GRA › cube_pad › stage2`.
     pub labels: Vec<String>,
@@ -66,6 +68,7 @@ impl GraphNode {
             local: prepared.local,
             inputs,
             outputs: prepared.signature.outputs,
+            output_files: prepared.signature.files,
             determinism: prepared.determinism,
             output_items: prepared.output_items,
             resources: prepared.resources,
@@ -99,6 +102,7 @@ impl GraphNode {
             local,
             inputs: BTreeMap::new(),
             outputs,
+            output_files: BTreeMap::new(),
             determinism,
             output_items: BTreeMap::new(),
             resources: Resources::default(),

@@ -9,6 +9,7 @@ pub mod canonical;
 mod code_graph;
 pub mod diff;
 pub mod execute;
+pub mod export;
 pub mod fingerprint;
 pub mod graph;
 pub mod json_diff;

@@ -24,6 +24,32 @@ pub enum Determinism {
     MetricStable { abs: f64, rel: f64 },
 }
 
+/// What an output is on disk, so that `export` can give it its real name (store objects have
+/// none): every output of every op declares one (a test holds every op of the project to it).
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(tag = "kind", content = "name", rename_all = "snake_case")]
+pub enum OutputFile {
+    /// One file, exported as `<output>.<extension>` (`dataset.gradset`, `cell.json`).
+    Extension(&'static str),
+    /// A folder whose files carry their own names (`episode-0000.mcap`, `model.safetensors`),
+    /// exported as the folder `<output>/`.
+    Tree,
+    /// A file or folder named by the node's parameters (a `source`'s file, an `exec`
+    /// program's declared path), exported under that name.
+    Named(String),
+}
+
+impl OutputFile {
+    /// The name the output is exported under.
+    pub fn export_name(&self, output: &str) -> String {
+        match self {
+            OutputFile::Extension(extension) => format!("{output}.{extension}"),
+            OutputFile::Tree => output.to_string(),
+            OutputFile::Named(name) => name.clone(),
+        }
+    }
+}
+
 /// The inputs and outputs a node of an op has, given its parameters.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Signature {
@@ -35,6 +61,8 @@ pub struct Signature {
     pub any_inputs: bool,
     /// The outputs the node produces.
     pub outputs: Vec<String>,
+    /// What each output is on disk.
+    pub files: BTreeMap<String, OutputFile>,
 }
 
 impl Signature {
@@ -45,7 +73,41 @@ impl Signature {
             optional: Vec::new(),
             any_inputs: false,
             outputs: outputs.iter().map(|s| s.to_string()).collect(),
+            files: BTreeMap::new(),
         }
+    }
+
+    /// Declares outputs that are single files, with their extensions (no dot).
+    pub fn files(mut self, files: &[(&str, &'static str)]) -> Self {
+        for (output, extension) in files {
+            self.files
+                .insert(output.to_string(), OutputFile::Extension(extension));
+        }
+        self
+    }
+
+    /// Declares outputs that are folders of named files.
+    pub fn trees(mut self, trees: &[&str]) -> Self {
+        for output in trees {
+            self.files.insert(output.to_string(), OutputFile::Tree);
+        }
+        self
+    }
+
+    /// Declares an output named by the parameters.
+    pub fn named(mut self, output: &str, name: impl Into<String>) -> Self {
+        self.files
+            .insert(output.to_string(), OutputFile::Named(name.into()));
+        self
+    }
+
+    /// The outputs that declare no file kind (an op's mistake, held by a test).
+    pub fn undeclared_files(&self) -> Vec<&str> {
+        self.outputs
+            .iter()
+            .filter(|o| !self.files.contains_key(*o))
+            .map(String::as_str)
+            .collect()
     }
 
     pub fn with_optional(mut self, optional: &[&str]) -> Self {

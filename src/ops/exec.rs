@@ -114,12 +114,20 @@ impl TypedOp for Exec {
     }
 
     fn signature(params: &ExecParams) -> Signature {
-        Signature {
-            required: Vec::new(),
-            optional: Vec::new(),
+        let mut signature = Signature {
             any_inputs: true,
-            outputs: params.outputs.keys().cloned().collect(),
+            ..Signature::new(&[], &[])
+        };
+        for (output, path) in &params.outputs {
+            signature.outputs.push(output.clone());
+            // Exported under the name the program wrote it as (`result.json`).
+            let name = std::path::Path::new(path)
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_else(|| output.clone());
+            signature = signature.named(output, name);
         }
+        signature
     }
 
     fn determinism(params: &ExecParams) -> Determinism {

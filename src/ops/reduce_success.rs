@@ -122,7 +122,7 @@ impl TypedOp for ReduceSuccess {
             .map(|i| format!("r{i}"))
             .collect();
         let names: Vec<&str> = inputs.iter().map(String::as_str).collect();
-        Signature::new(&names, &["cell"])
+        Signature::new(&names, &["cell"]).files(&[("cell", "json")])
     }
 
     /// As metric-stable as the evaluations it pools (`eval.closed_loop`'s tolerance): an

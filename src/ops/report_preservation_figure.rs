@@ -55,7 +55,11 @@ impl TypedOp for PreservationFigure {
     }
 
     fn signature(_params: &PreservationFigureParams) -> Signature {
-        Signature::new(&INPUTS.map(|(name, _)| name), &["png", "svg", "values"])
+        Signature::new(&INPUTS.map(|(name, _)| name), &["png", "svg", "values"]).files(&[
+            ("png", "png"),
+            ("svg", "svg"),
+            ("values", "json"),
+        ])
     }
 
     fn run(params: &PreservationFigureParams, ctx: &mut RunContext<'_>) -> Result<(), OpError> {

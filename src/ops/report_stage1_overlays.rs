@@ -66,6 +66,7 @@ impl TypedOp for Stage1Overlays {
 
     fn signature(_params: &Stage1OverlaysParams) -> Signature {
         Signature::new(&["model", "dataset", "videos"], &["png", "panels"])
+            .files(&[("png", "png"), ("panels", "json")])
     }
 
     fn determinism(_params: &Stage1OverlaysParams) -> Determinism {

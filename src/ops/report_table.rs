@@ -57,12 +57,18 @@ impl TypedOp for ReportTable {
         if params.figure.is_some() {
             outputs.extend(["png", "svg"]);
         }
-        Signature {
-            required: Vec::new(),
-            optional: Vec::new(),
+        let signature = Signature {
             any_inputs: true,
-            outputs: outputs.iter().map(|s| s.to_string()).collect(),
-        }
+            ..Signature::new(&[], &outputs)
+        };
+        signature.files(&[
+            ("markdown", "md"),
+            ("csv", "csv"),
+            ("latex", "tex"),
+            ("json", "json"),
+            ("png", "png"),
+            ("svg", "svg"),
+        ])
     }
 
     fn check(

@@ -32,7 +32,7 @@ impl TypedOp for ReportValue {
     }
 
     fn signature(_params: &ReportValueParams) -> Signature {
-        Signature::new(&[], &["value"])
+        Signature::new(&[], &["value"]).files(&[("value", "json")])
     }
 
     fn run(params: &ReportValueParams, context: &mut RunContext<'_>) -> Result<(), OpError> {

@@ -33,8 +33,13 @@ impl TypedOp for Source {
         Resources::local()
     }
 
-    fn signature(_params: &SourceParams) -> Signature {
-        Signature::new(&[], &["out"])
+    fn signature(params: &SourceParams) -> Signature {
+        // Exported under the file's or folder's own name (`fr3.urdf`).
+        let name = std::path::Path::new(&params.path)
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "out".to_string());
+        Signature::new(&[], &["out"]).named("out", name)
     }
 
     fn check(

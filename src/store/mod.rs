@@ -44,6 +44,7 @@ mod audit;
 mod canonical_json;
 mod digest;
 mod error;
+mod export;
 mod gc;
 mod job_files;
 mod label_index;

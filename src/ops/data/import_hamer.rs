@@ -21,7 +21,7 @@ impl TypedOp for ImportHamer {
     }
 
     fn signature(_params: &HamerImportParams) -> Signature {
-        Signature::new(&["hamer", "camera"], &["hands"])
+        Signature::new(&["hamer", "camera"], &["hands"]).trees(&["hands"])
     }
 
     fn check(

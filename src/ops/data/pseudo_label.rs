@@ -47,7 +47,7 @@ impl TypedOp for PseudoLabel {
     }
 
     fn signature(_params: &PseudoLabelParams) -> Signature {
-        Signature::new(&["idm", "syn"], &["dataset"])
+        Signature::new(&["idm", "syn"], &["dataset"]).files(&[("dataset", "gradset")])
     }
 
     fn determinism(_params: &PseudoLabelParams) -> Determinism {

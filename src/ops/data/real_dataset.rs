@@ -70,6 +70,7 @@ impl TypedOp for RealDataset {
 
     fn signature(_params: &Params) -> Signature {
         Signature::new(&["episodes", "camera"], &["dataset", "stats"])
+            .files(&[("dataset", "gradset"), ("stats", "json")])
     }
 
     const CHECKS_INPUTS: bool = true;

@@ -27,6 +27,7 @@ impl TypedOp for SynDataset {
 
     fn signature(_params: &SynDatasetParams) -> Signature {
         Signature::new(&["videos", "waypoints"], &["dataset"])
+            .files(&[("dataset", "gradset")])
             .with_optional(&["pseudo_actions", "stats"])
     }
 

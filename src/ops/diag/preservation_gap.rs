@@ -91,7 +91,7 @@ impl TypedOp for PreservationGap {
     }
 
     fn signature(_params: &PreservationGapParams) -> Signature {
-        Signature::new(&["model", "real", "syn"], &["cell"])
+        Signature::new(&["model", "real", "syn"], &["cell"]).files(&[("cell", "json")])
     }
 
     fn determinism(_params: &PreservationGapParams) -> Determinism {

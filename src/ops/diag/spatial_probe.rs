@@ -54,7 +54,7 @@ impl TypedOp for SpatialProbe {
     }
 
     fn signature(_params: &SpatialProbeParams) -> Signature {
-        Signature::new(&["model", "dataset"], &["cell"])
+        Signature::new(&["model", "dataset"], &["cell"]).files(&[("cell", "json")])
     }
 
     fn determinism(_params: &SpatialProbeParams) -> Determinism {

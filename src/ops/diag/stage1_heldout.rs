@@ -50,7 +50,7 @@ impl TypedOp for Stage1Heldout {
     }
 
     fn signature(_params: &Stage1HeldoutParams) -> Signature {
-        Signature::new(&["model", "dataset"], &["cell"])
+        Signature::new(&["model", "dataset"], &["cell"]).files(&[("cell", "json")])
     }
 
     fn determinism(_params: &Stage1HeldoutParams) -> Determinism {

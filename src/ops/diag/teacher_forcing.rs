@@ -62,7 +62,9 @@ impl TypedOp for TeacherForcing {
     }
 
     fn signature(_params: &TeacherForcingParams) -> Signature {
-        Signature::new(&["model", "dataset"], &["cell"]).with_optional(&["stats"])
+        Signature::new(&["model", "dataset"], &["cell"])
+            .with_optional(&["stats"])
+            .files(&[("cell", "json")])
     }
 
     fn determinism(_params: &TeacherForcingParams) -> Determinism {

@@ -162,7 +162,7 @@ impl TypedOp for ClosedLoop {
 
     fn signature(params: &ClosedLoopParams) -> Signature {
         let outputs = ["success", "trials"];
-        match params.policy_kind {
+        let signature = match params.policy_kind {
             PolicyKind::Trained => {
                 Signature::new(&["policy", "robot", "camera"], &outputs).with_optional(&["stats"])
             }
@@ -172,7 +172,8 @@ impl TypedOp for ClosedLoop {
             PolicyKind::Recorded => {
                 Signature::new(&["trials"], &outputs).with_optional(&["robot", "camera"])
             }
-        }
+        };
+        signature.files(&[("success", "json"), ("trials", "json")])
     }
 
     const CHECKS_INPUTS: bool = true;

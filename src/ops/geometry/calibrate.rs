@@ -32,6 +32,7 @@ impl TypedOp for Calibrate {
 
     fn signature(_params: &CalibrationParams) -> Signature {
         Signature::new(&["correspondences", "camera"], &["camera", "report"])
+            .files(&[("camera", "toml"), ("report", "json")])
     }
 
     fn run(params: &CalibrationParams, context: &mut RunContext<'_>) -> Result<(), OpError> {

@@ -49,6 +49,8 @@ impl TypedOp for DeriveWaypoints {
 
     fn signature(_params: &DeriveParams) -> Signature {
         Signature::new(&["hands", "robot", "camera"], &["waypoints", "report"])
+            .trees(&["waypoints"])
+            .files(&[("report", "json")])
     }
 
     fn run(params: &DeriveParams, context: &mut RunContext<'_>) -> Result<(), OpError> {

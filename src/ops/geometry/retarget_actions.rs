@@ -23,7 +23,7 @@ impl TypedOp for RetargetActions {
     }
 
     fn signature(_params: &RetargetParams) -> Signature {
-        Signature::new(&["hands", "camera"], &["actions"])
+        Signature::new(&["hands", "camera"], &["actions"]).trees(&["actions"])
     }
 
     fn run(params: &RetargetParams, context: &mut RunContext<'_>) -> Result<(), OpError> {

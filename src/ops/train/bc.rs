@@ -61,7 +61,10 @@ impl TypedOp for Bc {
     }
 
     fn signature(_params: &BcParams) -> Signature {
-        Signature::new(&["init", "real"], &["model", "losses"]).with_optional(&["syn", "stats"])
+        Signature::new(&["init", "real"], &["model", "losses"])
+            .with_optional(&["syn", "stats"])
+            .trees(&["model"])
+            .files(&[("losses", "json")])
     }
 
     fn determinism(_params: &BcParams) -> Determinism {

@@ -28,6 +28,8 @@ impl TypedOp for Idm {
 
     fn signature(_params: &IdmConfig) -> Signature {
         Signature::new(&["init", "real"], &["idm", "report"])
+            .trees(&["idm"])
+            .files(&[("report", "json")])
     }
 
     fn determinism(_params: &IdmConfig) -> Determinism {

@@ -71,7 +71,10 @@ impl TypedOp for Pretrain {
     }
 
     fn signature(_params: &PretrainParams) -> Signature {
-        Signature::new(&["images"], &["model", "losses"]).with_optional(&IMAGE_INPUTS[1..])
+        Signature::new(&["images"], &["model", "losses"])
+            .with_optional(&IMAGE_INPUTS[1..])
+            .trees(&["model"])
+            .files(&[("losses", "json")])
     }
 
     fn determinism(_params: &PretrainParams) -> Determinism {

@@ -50,7 +50,10 @@ impl TypedOp for Stage1 {
     }
 
     fn signature(_params: &Stage1Params) -> Signature {
-        Signature::new(&["init", "syn"], &["model", "losses"]).with_optional(&["stats"])
+        Signature::new(&["init", "syn"], &["model", "losses"])
+            .with_optional(&["stats"])
+            .trees(&["model"])
+            .files(&[("losses", "json")])
     }
 
     fn determinism(_params: &Stage1Params) -> Determinism {

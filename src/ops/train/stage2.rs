@@ -61,7 +61,10 @@ impl TypedOp for Stage2 {
     }
 
     fn signature(_params: &Stage2Params) -> Signature {
-        Signature::new(&["init", "real"], &["model", "losses"]).with_optional(&["stats"])
+        Signature::new(&["init", "real"], &["model", "losses"])
+            .with_optional(&["stats"])
+            .trees(&["model"])
+            .files(&[("losses", "json")])
     }
 
     fn determinism(_params: &Stage2Params) -> Determinism {

@@ -27,7 +27,7 @@ impl TypedOp for Generate {
     }
 
     fn signature(_params: &GeneratorParams) -> Signature {
-        Signature::new(&["demos", "robot", "camera"], &["videos"])
+        Signature::new(&["demos", "robot", "camera"], &["videos"]).trees(&["videos"])
     }
 
     fn check(

@@ -78,7 +78,7 @@ impl TypedOp for HumanDemos {
     }
 
     fn signature(_params: &Params) -> Signature {
-        Signature::new(&["robot", "camera"], &["demos"])
+        Signature::new(&["robot", "camera"], &["demos"]).trees(&["demos"])
     }
 
     fn output_items(params: &Params) -> BTreeMap<String, usize> {

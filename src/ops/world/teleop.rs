@@ -80,7 +80,7 @@ impl TypedOp for Teleop {
     }
 
     fn signature(_params: &Params) -> Signature {
-        Signature::new(&["robot", "camera"], &["episodes"])
+        Signature::new(&["robot", "camera"], &["episodes"]).trees(&["episodes"])
     }
 
     fn output_items(params: &Params) -> BTreeMap<String, usize> {
