@@ -117,3 +117,18 @@ fn overrides_from_the_command_line_change_the_result() {
         serde_json::from_slice(&std::fs::read(object).unwrap()).unwrap();
     assert_eq!(result["factor"], 7);
 }
+
+/// Regression: `--store NAME` (a relative path of one component) failed with `cannot create :
+/// No such file or directory`: the store's folders were created up to the path's parent, which
+/// for such a path is the empty path, not the working directory.
+#[test]
+fn a_store_named_by_a_relative_path_is_created_in_the_working_directory() {
+    let project = words_project();
+    let output = project.run(&["--store", "store2", "-q", "run", "tables/words.toml"]);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(project.path().join("store2/v1/FORMAT").is_file());
+}

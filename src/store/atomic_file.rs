@@ -131,12 +131,20 @@ pub(crate) fn create_dir_durably(path: &Path) -> Result<(), StoreError> {
     if path.is_dir() {
         return Ok(());
     }
-    if let Some(parent) = path.parent() {
+    // A relative path's last parent is "", the working directory: it exists.
+    let parent = path.parent().map(|parent| {
+        if parent.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            parent
+        }
+    });
+    if let Some(parent) = parent {
         create_dir_durably(parent)?;
     }
     match fs::create_dir(path) {
         Ok(()) => {
-            if let Some(parent) = path.parent() {
+            if let Some(parent) = parent {
                 sync_dir(parent)?;
             }
             Ok(())
