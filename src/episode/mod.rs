@@ -12,6 +12,7 @@ pub mod frame_codec;
 pub mod frame_resize;
 pub mod hamer_import;
 pub mod layout;
+pub mod lerobot;
 pub mod mcap_info;
 pub mod mcap_reader;
 pub mod mcap_scan;
