@@ -15,6 +15,7 @@ mod inspect;
 mod integrity;
 mod keys;
 mod layering;
+mod lerobot_ops;
 mod measure_columns;
 mod pipeline_ops;
 mod plan;

@@ -25,6 +25,8 @@ use crate::engine::registry::Registry;
 pub fn registry() -> Registry {
     Registry::new(vec![
         Typed::<data::import_hamer::ImportHamer>::boxed(),
+        Typed::<data::lerobot_dataset::LeRobotDataset>::boxed(),
+        Typed::<data::lerobot_export::LeRobotExport>::boxed(),
         Typed::<data::pseudo_label::PseudoLabel>::boxed(),
         Typed::<data::real_dataset::RealDataset>::boxed(),
         Typed::<data::syn_dataset::SynDataset>::boxed(),

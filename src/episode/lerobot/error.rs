@@ -40,7 +40,13 @@ impl LeRobotError {
 
 impl std::fmt::Display for LeRobotError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "`{}`: {}\n\nhint: {}", self.file.display(), self.detail, self.fix)
+        write!(
+            f,
+            "`{}`: {}\n\nhint: {}",
+            self.file.display(),
+            self.detail,
+            self.fix
+        )
     }
 }
 

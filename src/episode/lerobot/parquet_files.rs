@@ -50,12 +50,26 @@ pub(super) fn write_parquet(
     if let Some(parent) = path.parent() {
         std::fs::create_dir_all(parent).map_err(|e| io_error(parent, &e))?;
     }
+    // pyarrow takes a file's schema metadata from the embedded Arrow schema (`ARROW:schema`),
+    // so the entries go there too. One entry at most: the Arrow schema keeps its metadata in a
+    // hash map, whose order would vary.
+    assert!(key_value.len() <= 1, "one metadata entry per file");
+    let metadata: std::collections::HashMap<String, String> = (key_value.iter())
+        .filter_map(|kv| Some((kv.key.clone(), kv.value.clone()?)))
+        .collect();
+    let schema = Arc::new(schema.as_ref().clone().with_metadata(metadata));
     let file = std::fs::File::create(path).map_err(|e| io_error(path, &e))?;
-    let mut writer =
-        ArrowWriter::try_new(file, schema.clone(), Some(writer_properties(key_value)))
-            .map_err(fail)?;
+    let mut writer = ArrowWriter::try_new(file, schema.clone(), Some(writer_properties(key_value)))
+        .map_err(fail)?;
     for group in groups {
-        writer.write(group).map_err(fail)?;
+        let group = group.clone().with_schema(schema.clone()).map_err(|e| {
+            LeRobotError::new(
+                path,
+                format!("rows do not fit the schema: {e}"),
+                "report it",
+            )
+        })?;
+        writer.write(&group).map_err(fail)?;
         writer.flush().map_err(fail)?;
     }
     writer.close().map_err(fail)?;
@@ -208,9 +222,12 @@ impl<'a> Columns<'a> {
         let present: Vec<String> = (batch.schema().fields().iter())
             .map(|f| f.name().clone())
             .collect();
-        batch
-            .column_by_name(name)
-            .ok_or_else(|| self.wrong(name, format!("is missing (columns: {})", present.join(", "))))
+        batch.column_by_name(name).ok_or_else(|| {
+            self.wrong(
+                name,
+                format!("is missing (columns: {})", present.join(", ")),
+            )
+        })
     }
 
     fn no_nulls(&self, name: &str, array: &dyn Array) -> Result<(), LeRobotError> {
@@ -243,10 +260,16 @@ impl<'a> Columns<'a> {
         self.no_nulls(name, column)?;
         // pandas writes `large_string`, gra-repro `string`.
         if let Some(strings) = column.as_string_opt::<i32>() {
-            return Ok(strings.iter().map(|s| s.unwrap_or("").to_string()).collect());
+            return Ok(strings
+                .iter()
+                .map(|s| s.unwrap_or("").to_string())
+                .collect());
         }
         match column.as_string_opt::<i64>() {
-            Some(strings) => Ok(strings.iter().map(|s| s.unwrap_or("").to_string()).collect()),
+            Some(strings) => Ok(strings
+                .iter()
+                .map(|s| s.unwrap_or("").to_string())
+                .collect()),
             None => Err(self.wrong(name, format!("is {}, not string", column.data_type()))),
         }
     }
@@ -257,12 +280,18 @@ impl<'a> Columns<'a> {
         let column = self.column(name)?;
         self.no_nulls(name, column)?;
         let Some(list) = column.as_fixed_size_list_opt() else {
-            return Err(self.wrong(name, format!("is {}, not a fixed-size list", column.data_type())));
+            return Err(self.wrong(
+                name,
+                format!("is {}, not a fixed-size list", column.data_type()),
+            ));
         };
         if list.value_length() as usize != width {
             return Err(self.wrong(
                 name,
-                format!("holds {} values per frame, not {width}", list.value_length()),
+                format!(
+                    "holds {} values per frame, not {width}",
+                    list.value_length()
+                ),
             ));
         }
         let values = list.values();
@@ -288,10 +317,15 @@ impl<'a> Columns<'a> {
         let Some(image) = column.as_struct_opt() else {
             return Err(self.wrong(
                 name,
-                format!("is {}, not an image struct {{bytes, path}}", column.data_type()),
+                format!(
+                    "is {}, not an image struct {{bytes, path}}",
+                    column.data_type()
+                ),
             ));
         };
-        let Some(bytes) = image.column_by_name("bytes").and_then(|b| b.as_binary_opt::<i32>())
+        let Some(bytes) = image
+            .column_by_name("bytes")
+            .and_then(|b| b.as_binary_opt::<i32>())
         else {
             return Err(self.wrong(name, "has no binary `bytes` field".into()));
         };

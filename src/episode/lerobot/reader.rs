@@ -14,8 +14,8 @@ use super::*;
 use crate::camera::Camera;
 use crate::episode::frame_codec::decode_frame;
 use crate::episode::{Episode, EpisodeMeta, EpisodeStep};
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use arrow_array::Array;
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -50,7 +50,11 @@ fn read_info(dir: &Path) -> Result<LeRobotInfo, LeRobotError> {
         )
     })?;
     let info: LeRobotInfo = serde_json::from_str(&text).map_err(|e| {
-        LeRobotError::new(&path, format!("is not LeRobot's info.json: {e}"), EXPORT_FIX)
+        LeRobotError::new(
+            &path,
+            format!("is not LeRobot's info.json: {e}"),
+            EXPORT_FIX,
+        )
     })?;
     if info.codebase_version != CODEBASE_VERSION {
         let fix = if info.codebase_version.starts_with("v2") {
@@ -162,10 +166,18 @@ fn read_episode_rows(
     let root = dir.join(EPISODES_DIR);
     let mut files: Vec<PathBuf> = Vec::new();
     for chunk in sorted_dir(&root)? {
-        files.extend(sorted_dir(&chunk)?.into_iter().filter(|p| p.extension().is_some_and(|e| e == "parquet")));
+        files.extend(
+            sorted_dir(&chunk)?
+                .into_iter()
+                .filter(|p| p.extension().is_some_and(|e| e == "parquet")),
+        );
     }
     if files.is_empty() {
-        return Err(LeRobotError::new(&root, "holds no `chunk-*/file-*.parquet`", EXPORT_FIX));
+        return Err(LeRobotError::new(
+            &root,
+            "holds no `chunk-*/file-*.parquet`",
+            EXPORT_FIX,
+        ));
     }
     let mut rows: Vec<(i64, EpisodeRow)> = Vec::new();
     for file in &files {
@@ -198,7 +210,10 @@ fn read_episode_rows(
                 if !tasks.values().any(|t| *t == text) {
                     return Err(LeRobotError::new(
                         file,
-                        format!("episode {} names task `{text}`, which `{TASKS_PATH}` lacks", index[r]),
+                        format!(
+                            "episode {} names task `{text}`, which `{TASKS_PATH}` lacks",
+                            index[r]
+                        ),
                         "copy the whole dataset folder",
                     ));
                 }
@@ -216,7 +231,10 @@ fn read_episode_rows(
         if *index != expected as i64 {
             return Err(LeRobotError::new(
                 &root,
-                format!("episode indices run {:?}…, not 0, 1, 2, …", rows.iter().map(|r| r.0).take(5).collect::<Vec<_>>()),
+                format!(
+                    "episode indices run {:?}…, not 0, 1, 2, …",
+                    rows.iter().map(|r| r.0).take(5).collect::<Vec<_>>()
+                ),
                 "copy the whole dataset folder",
             ));
         }
@@ -359,19 +377,32 @@ pub fn read_lerobot_dataset(dir: &Path, limit: Option<usize>) -> Result<LeRobotR
     // Episodes by data file, each file read once.
     let mut by_file: BTreeMap<(usize, usize), BTreeMap<usize, usize>> = BTreeMap::new();
     for (e, row) in rows.iter().enumerate().take(take) {
-        by_file.entry(row.data_file).or_default().insert(e, row.length);
+        by_file
+            .entry(row.data_file)
+            .or_default()
+            .insert(e, row.length);
     }
     let image_name = image_feature(&extra.camera_name);
     let mut steps: BTreeMap<usize, Vec<EpisodeStep>> = BTreeMap::new();
     for (&(chunk, file), wanted) in &by_file {
         let path = dir.join(chunk_file_path("data", chunk, file));
-        steps.extend(read_data_file(&path, &image_name, state_width, extra.control_hz, wanted)?);
+        steps.extend(read_data_file(
+            &path,
+            &image_name,
+            state_width,
+            extra.control_hz,
+            wanted,
+        )?);
     }
     let mut episodes = Vec::with_capacity(take);
     for (e, row) in rows.into_iter().enumerate().take(take) {
         let record = &extra.episode[e];
         let camera = (record.camera.to_camera()).map_err(|detail| {
-            LeRobotError::new(&extra_path, format!("episode {e}: camera {detail}"), EXPORT_FIX)
+            LeRobotError::new(
+                &extra_path,
+                format!("episode {e}: camera {detail}"),
+                EXPORT_FIX,
+            )
         })?;
         let urdf = match record.urdf {
             Some(k) => Some(extra.urdf.get(k).cloned().ok_or_else(|| {

@@ -63,7 +63,10 @@ pub fn image_stats<'a>(frames: impl Iterator<Item = &'a RgbImage>) -> FeatureSta
         min.iter().map(|&v| scale(v)).collect(),
         max.iter().map(|&v| scale(v)).collect(),
         sum.iter().map(|&s| s as f64 / 255.0).collect(),
-        sum_squares.iter().map(|&s| s as f64 / (255.0 * 255.0)).collect(),
+        sum_squares
+            .iter()
+            .map(|&s| s as f64 / (255.0 * 255.0))
+            .collect(),
         pixels,
         count,
     )

@@ -54,7 +54,10 @@ fn episodes_come_back_bit_for_bit_and_give_the_same_training_rows() {
     let original = episodes(3, 30);
     let dir = tempfile::tempdir().unwrap();
     let summary = export(dir.path(), &original, &ExportOptions::default());
-    assert_eq!((summary.episodes, summary.frames, summary.tasks), (3, 90, 2));
+    assert_eq!(
+        (summary.episodes, summary.frames, summary.tasks),
+        (3, 90, 2)
+    );
     assert_eq!(summary.data_files, vec!["data/chunk-000/file-000.parquet"]);
     let read = read_lerobot_dataset(dir.path(), None).unwrap();
     assert_eq!(read.episodes, original);
@@ -99,7 +102,10 @@ fn the_same_episodes_give_the_same_bytes() {
     assert_eq!(fa, fb);
     let data = a.path().join("data/chunk-000/file-000.parquet");
     let hf = parquet_files::key_value_of(&data, "huggingface").unwrap();
-    assert!(hf.contains("\"observation.images.third_person\":{\"_type\":\"Image\"}"), "{hf}");
+    assert!(
+        hf.contains("\"observation.images.third_person\":{\"_type\":\"Image\"}"),
+        "{hf}"
+    );
 }
 
 #[test]
@@ -160,7 +166,10 @@ fn large_datasets_roll_over_to_new_data_files() {
             "data/chunk-001/file-000.parquet",
         ]
     );
-    assert_eq!(read_lerobot_dataset(dir.path(), None).unwrap().episodes, original);
+    assert_eq!(
+        read_lerobot_dataset(dir.path(), None).unwrap().episodes,
+        original
+    );
 }
 
 #[test]
@@ -192,7 +201,10 @@ fn bad_datasets_are_errors_that_name_the_file_and_the_fix() {
     std::fs::write(&data, &bytes[..bytes.len() / 2]).unwrap();
     let error = fails("truncated");
     assert_eq!(error.file, data);
-    assert!(error.detail.contains("is not a readable Parquet file"), "{error}");
+    assert!(
+        error.detail.contains("is not a readable Parquet file"),
+        "{error}"
+    );
     assert!(error.fix.contains("truncated"), "{error}");
     std::fs::write(&data, &bytes).unwrap();
 
@@ -207,7 +219,10 @@ fn bad_datasets_are_errors_that_name_the_file_and_the_fix() {
 
     // Errors inside the store name the input.
     let error = LeRobotError::new(&data, "x", "y").within(root, "dataset");
-    assert_eq!(error.file, Path::new("dataset/data/chunk-000/file-000.parquet"));
+    assert_eq!(
+        error.file,
+        Path::new("dataset/data/chunk-000/file-000.parquet")
+    );
     assert_eq!(read_lerobot_dataset(root, None).unwrap().episodes, original);
 }
 
@@ -217,14 +232,12 @@ fn episodes_that_do_not_fit_one_feature_set_are_refused() {
     original[1].control_hz = 15.0;
     let dir = tempfile::tempdir().unwrap();
     let camera = original[0].camera.clone();
-    let error =
-        write_lerobot_dataset(dir.path(), &original, &camera, &ExportOptions::default())
-            .unwrap_err();
+    let error = write_lerobot_dataset(dir.path(), &original, &camera, &ExportOptions::default())
+        .unwrap_err();
     assert!(error.detail.contains("runs at 15 Hz"), "{error}");
     original[1].control_hz = 10.0;
     original[0].control_hz = 12.5;
-    let error =
-        write_lerobot_dataset(dir.path(), &original, &camera, &ExportOptions::default())
-            .unwrap_err();
+    let error = write_lerobot_dataset(dir.path(), &original, &camera, &ExportOptions::default())
+        .unwrap_err();
     assert!(error.fix.contains("integer"), "{error}");
 }

@@ -10,8 +10,8 @@ use super::error::LeRobotError;
 use super::extra::{CameraRecord, EXTRA_FORMAT, EpisodeRecord, GraReproExtra};
 use super::info::{Feature, Features, LeRobotInfo};
 use super::parquet_files::{
-    arrow_type, bool_column, f32_column, f32_list, f64_list, i64_column, image_column,
-    io_error, string_column, write_parquet,
+    arrow_type, bool_column, f32_column, f32_list, f64_list, i64_column, image_column, io_error,
+    string_column, write_parquet,
 };
 use super::stats::{FeatureStats, image_stats, vector_stats};
 use super::*;
@@ -130,12 +130,18 @@ fn check_shape(dir: &Path, episodes: &[Episode]) -> Result<Shape, LeRobotError> 
         let id = &episode.meta.episode_id;
         if episode.control_hz != hz {
             return Err(refuse(
-                format!("episode `{id}` runs at {} Hz, the first at {hz} Hz", episode.control_hz),
+                format!(
+                    "episode `{id}` runs at {} Hz, the first at {hz} Hz",
+                    episode.control_hz
+                ),
                 "a LeRobot dataset has one `fps`: read every episode at the same control rate",
             ));
         }
         if episode.steps.is_empty() {
-            return Err(refuse(format!("episode `{id}` has no step"), "leave empty episodes out"));
+            return Err(refuse(
+                format!("episode `{id}` has no step"),
+                "leave empty episodes out",
+            ));
         }
         for (t, step) in episode.steps.iter().enumerate() {
             if (step.image.width, step.image.height) != (shape.width, shape.height) {
@@ -168,7 +174,9 @@ fn names(prefix_names: &[String]) -> Value {
 
 /// The features of a dataset written from episodes of `shape` with horizon `horizon`.
 fn features(shape: &Shape, options: &ExportOptions) -> Features {
-    let mut state_names: Vec<String> = (1..=shape.joints).map(|j| format!("joint_{j}_rad")).collect();
+    let mut state_names: Vec<String> = (1..=shape.joints)
+        .map(|j| format!("joint_{j}_rad"))
+        .collect();
     state_names.push("gripper_width_m".into());
     let pose_names: Vec<String> = ["x_m", "y_m", "z_m", "qx", "qy", "qz", "qw"]
         .map(String::from)
@@ -190,9 +198,15 @@ fn features(shape: &Shape, options: &ExportOptions) -> Features {
                 json!(["height", "width", "channels"]),
             ),
         ),
-        f(STATE, Feature::new("float64", &[shape.joints + 1], names(&state_names))),
+        f(
+            STATE,
+            Feature::new("float64", &[shape.joints + 1], names(&state_names)),
+        ),
         f(EE_POSE, Feature::new("float64", &[7], names(&pose_names))),
-        f(WAYPOINTS, Feature::new("float32", &[2 * options.horizon], names(&waypoint_names))),
+        f(
+            WAYPOINTS,
+            Feature::new("float32", &[2 * options.horizon], names(&waypoint_names)),
+        ),
         f(WAYPOINTS_VALID, Feature::new("bool", &[1], Value::Null)),
         f(ACTION, Feature::new("float64", &[7], names(&action_names))),
         f(TIMESTAMP, Feature::new("float32", &[1], Value::Null)),
@@ -293,14 +307,15 @@ pub fn write_lerobot_dataset(
                 tasks.len() - 1
             }
         };
-        let c = episode_columns(episode, waypoint_camera, options.horizon, task_index)
-            .map_err(|e| {
+        let c = episode_columns(episode, waypoint_camera, options.horizon, task_index).map_err(
+            |e| {
                 LeRobotError::new(
                     dir,
                     format!("episode `{}`: {e}", episode.meta.episode_id),
                     "check the episode's frames and the camera",
                 )
-            })?;
+            },
+        )?;
         columns.push(c);
     }
     let placement = place_in_files(&columns, options);
@@ -434,9 +449,18 @@ fn write_episode_rows(
     let arrays: Vec<(&str, ArrayRef)> = vec![
         ("episode_index", i64_column((0..n as i64).collect())),
         ("tasks", Arc::new(task_lists.finish())),
-        ("length", i64_column(columns.iter().map(|c| c.frames() as i64).collect())),
-        ("data/chunk_index", i64_column(placement.iter().map(|p| p.0 as i64).collect())),
-        ("data/file_index", i64_column(placement.iter().map(|p| p.1 as i64).collect())),
+        (
+            "length",
+            i64_column(columns.iter().map(|c| c.frames() as i64).collect()),
+        ),
+        (
+            "data/chunk_index",
+            i64_column(placement.iter().map(|p| p.0 as i64).collect()),
+        ),
+        (
+            "data/file_index",
+            i64_column(placement.iter().map(|p| p.1 as i64).collect()),
+        ),
         ("dataset_from_index", i64_column(from_index)),
         ("dataset_to_index", i64_column(to_index)),
         ("meta/episodes/chunk_index", i64_column(vec![0; n])),
@@ -506,17 +530,28 @@ fn write_stats(
     let numeric: Vec<(&str, Vec<f64>)> = vec![
         (STATE, gather(&|c| c.state.clone())),
         (EE_POSE, gather(&|c| c.ee_pose.clone())),
-        (WAYPOINTS, gather(&|c| c.waypoints.iter().map(|&v| v as f64).collect())),
+        (
+            WAYPOINTS,
+            gather(&|c| c.waypoints.iter().map(|&v| v as f64).collect()),
+        ),
         (ACTION, gather(&|c| c.action.clone())),
-        (TIMESTAMP, gather(&|c| c.timestamp.iter().map(|&v| v as f64).collect())),
+        (
+            TIMESTAMP,
+            gather(&|c| c.timestamp.iter().map(|&v| v as f64).collect()),
+        ),
         (FRAME_INDEX, frame_index),
         (EPISODE_INDEX, episode_index),
         (INDEX, global_index),
-        (TASK_INDEX, gather(&|c| vec![c.task_index as f64; c.frames()])),
+        (
+            TASK_INDEX,
+            gather(&|c| vec![c.task_index as f64; c.frames()]),
+        ),
     ];
     let mut stats = serde_json::Map::new();
     let (image_name, _) = &features.0[0];
-    let frames = episodes.iter().flat_map(|e| e.steps.iter().map(|s| &s.image));
+    let frames = episodes
+        .iter()
+        .flat_map(|e| e.steps.iter().map(|s| &s.image));
     stats.insert(image_name.clone(), image_stats(frames).to_json(true));
     for (name, values) in numeric {
         let s: FeatureStats = vector_stats(&values, width(name));
@@ -535,15 +570,17 @@ fn write_extra(
     let mut urdf: Vec<String> = Vec::new();
     let mut records = Vec::with_capacity(episodes.len());
     for (i, episode) in episodes.iter().enumerate() {
-        let urdf_index = episode.urdf.as_ref().map(|text| {
-            match urdf.iter().position(|u| u == text) {
-                Some(k) => k,
-                None => {
-                    urdf.push(text.clone());
-                    urdf.len() - 1
-                }
-            }
-        });
+        let urdf_index =
+            episode
+                .urdf
+                .as_ref()
+                .map(|text| match urdf.iter().position(|u| u == text) {
+                    Some(k) => k,
+                    None => {
+                        urdf.push(text.clone());
+                        urdf.len() - 1
+                    }
+                });
         records.push(EpisodeRecord {
             episode_index: i,
             episode_id: episode.meta.episode_id.clone(),
@@ -563,7 +600,11 @@ fn write_extra(
         episode: records,
     };
     let text = toml::to_string(&extra).map_err(|e| {
-        LeRobotError::new(&dir.join(EXTRA_PATH), format!("does not serialize: {e}"), "report it")
+        LeRobotError::new(
+            &dir.join(EXTRA_PATH),
+            format!("does not serialize: {e}"),
+            "report it",
+        )
     })?;
     write_text(dir, EXTRA_PATH, &text)
 }

@@ -1,7 +1,9 @@
 //! `data.*`: ops that build training data: the real and synthetic datasets, the HaMeR
-//! importer and IDM pseudo-labels (docs/formats.md).
+//! importer, IDM pseudo-labels, and LeRobot datasets out and in (docs/formats.md).
 
 pub mod import_hamer;
+pub mod lerobot_dataset;
+pub mod lerobot_export;
 pub mod pseudo_label;
 pub mod real_dataset;
 pub mod syn_dataset;
