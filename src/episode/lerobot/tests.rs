@@ -147,7 +147,6 @@ fn large_datasets_roll_over_to_new_data_files() {
                 noise_amplitude: 120,
                 seed: i,
                 episode_id: format!("big-{i}"),
-                ..Default::default()
             })
         })
         .collect();
