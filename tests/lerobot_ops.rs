@@ -137,3 +137,31 @@ fn an_exported_dataset_reads_back_with_pyarrow_and_as_the_same_training_rows() {
     assert_eq!(seen["image_is_png"], true);
     assert_eq!(seen["image_path"], serde_json::Value::Null);
 }
+
+#[test]
+fn a_dataset_of_an_older_lerobot_format_fails_the_node_naming_the_file_and_the_fix() {
+    let project = crate::support::Project::new();
+    project.write(
+        "old/meta/info.json",
+        r#"{"codebase_version": "v2.1", "fps": 30, "data_path": "x", "features": {}}"#,
+    );
+    project.write(
+        "recipes/in.toml",
+        r#"[node.old]
+op = "source"
+path = "../old"
+
+[node.back]
+op = "data.lerobot_dataset"
+in = { dataset = "old.out" }
+"#,
+    );
+    let output = project.run(&["run", "recipes/in.toml"]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("`dataset/meta/info.json`: codebase_version is `v2.1`, not `v3.0`"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("convert_dataset_v21_to_v30"), "{stderr}");
+}
