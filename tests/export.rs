@@ -158,7 +158,7 @@ fn every_op_output_declares_its_file_kind() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let registry = gra_repro::ops::registry();
     let mut files = Vec::new();
-    for dir in ["tables", "figures"] {
+    for dir in ["tables", "figures", "recipes/export"] {
         for entry in std::fs::read_dir(root.join(dir)).unwrap().flatten() {
             if entry.path().extension().is_some_and(|e| e == "toml") {
                 files.push(entry.path());
