@@ -1,9 +1,14 @@
 //! A folder of teleop episodes: `episode-NNNN.mcap` (NNNN the 0-based index, 4 digits), each
-//! one MCAP file in the episode layout (`docs/formats.md` §1). Readers take every `*.mcap`
-//! sorted by name, so a folder of real recordings with other names works the same way.
+//! one MCAP file in the episode layout (`docs/formats.md` §1). Readers take every recording
+//! sorted by name: `*.mcap` files and rosbag2 folders (`metadata.yaml` + split files, one
+//! episode each), so a folder of real recordings with other names works the same way; a
+//! rosbag2 folder given as the tree itself is one episode.
 
 use super::{FormatError, sorted_entries};
-use crate::episode::{Episode, ReadOptions, WriterOptions, episode_to_mcap_bytes, read_episode};
+use crate::episode::rosbag2_folder::is_rosbag2_folder;
+use crate::episode::{
+    Episode, ReadOptions, ReadSetup, WriterOptions, episode_to_mcap_bytes, read_recording,
+};
 use std::path::{Path, PathBuf};
 
 /// The file name of episode `index`.
@@ -24,22 +29,41 @@ pub fn write_episode_file(
     std::fs::write(&path, bytes).map_err(|e| FormatError::io(&path, &e))
 }
 
-/// The `*.mcap` files of `dir`, sorted by name.
+/// The recordings of `dir`, sorted by name: its `*.mcap` files and rosbag2 folders, or `dir`
+/// itself when it is a rosbag2 folder.
 pub fn episode_files(dir: &Path) -> Result<Vec<PathBuf>, FormatError> {
+    if is_rosbag2_folder(dir) {
+        return Ok(vec![dir.to_path_buf()]);
+    }
     let files: Vec<PathBuf> = sorted_entries(dir)?
         .into_iter()
-        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap") || is_rosbag2_folder(p))
         .collect();
     if files.is_empty() {
-        return Err(FormatError::new(dir, "holds no `*.mcap` episode"));
+        return Err(FormatError::new(
+            dir,
+            "holds no episode (no `*.mcap` file, no rosbag2 folder with `metadata.yaml`)",
+        ));
     }
     Ok(files)
 }
 
-/// Reads the first `limit` episodes of `dir` (all when `None`), in file-name order.
+/// Reads the first `limit` episodes of `dir` (all when `None`), in file-name order, with
+/// gra-repro's layout.
 pub fn read_episode_tree(
     dir: &Path,
     options: &ReadOptions,
+    limit: Option<usize>,
+) -> Result<Vec<Episode>, FormatError> {
+    read_recordings(dir, options, &ReadSetup::default(), limit)
+}
+
+/// Reads the first `limit` recordings of `dir` (all when `None`) as `setup` says. Every
+/// recording is read; the error lists the problems of all that fail, each naming its file.
+pub fn read_recordings(
+    dir: &Path,
+    options: &ReadOptions,
+    setup: &ReadSetup<'_>,
     limit: Option<usize>,
 ) -> Result<Vec<Episode>, FormatError> {
     let files = episode_files(dir)?;
@@ -52,12 +76,23 @@ pub fn read_episode_tree(
         ));
     }
     let take = limit.unwrap_or(files.len());
-    files[..take]
-        .iter()
-        .map(|file| {
-            read_episode(file, options)
-                .map(|(episode, _)| episode)
-                .map_err(|e| FormatError::new(file, e.to_string()))
-        })
-        .collect()
+    let mut episodes = Vec::with_capacity(take);
+    let mut failures = Vec::new();
+    for file in &files[..take] {
+        match read_recording(file, options, setup) {
+            Ok((episode, _)) => episodes.push(episode),
+            Err(error) => failures.push(error.to_string()),
+        }
+    }
+    match failures.len() {
+        0 => Ok(episodes),
+        1 => Err(FormatError::new(Path::new(""), failures.remove(0))),
+        n => Err(FormatError::new(
+            dir,
+            format!(
+                "{n} of {take} recordings have problems:\n\n{}",
+                failures.join("\n\n")
+            ),
+        )),
+    }
 }

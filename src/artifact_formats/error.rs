@@ -10,6 +10,8 @@ pub struct FormatError {
 }
 
 impl FormatError {
+    /// An error of `path`; an empty path means the detail names its file itself (it is not
+    /// repeated in front).
     pub fn new(path: &Path, detail: impl Into<String>) -> Self {
         Self {
             path: path.to_path_buf(),
@@ -26,6 +28,7 @@ impl FormatError {
     pub fn within(self, root: &Path, input: &str) -> Self {
         let root_text = root.display().to_string();
         let path = match self.path.strip_prefix(root) {
+            _ if self.path.as_os_str().is_empty() => PathBuf::new(),
             Ok(relative) if relative.as_os_str().is_empty() => PathBuf::from(input),
             Ok(relative) => Path::new(input).join(relative),
             Err(_) => self.path.clone(),
@@ -39,6 +42,9 @@ impl FormatError {
 
 impl std::fmt::Display for FormatError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.path.as_os_str().is_empty() {
+            return write!(f, "{}", self.detail);
+        }
         write!(f, "`{}`: {}", self.path.display(), self.detail)
     }
 }

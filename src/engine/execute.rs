@@ -311,6 +311,7 @@ fn run_op(
         threads,
         store,
         inputs.clone(),
+        &node.input_sources,
         work_dir.to_path_buf(),
         &node.outputs,
         &update,

@@ -33,6 +33,10 @@ pub struct GraphNode {
     pub local: serde_json::Value,
     /// Input name → (producing node, its output name).
     pub inputs: BTreeMap<String, (usize, String)>,
+    /// Input name → the file or folder a `source` node reads for it (absolute), so an op's
+    /// messages can name the user's file rather than its materialized copy. Outside the id
+    /// and the key, like `local`.
+    pub input_sources: BTreeMap<String, std::path::PathBuf>,
     pub outputs: Vec<String>,
     pub determinism: Determinism,
     /// Every place this node stands for, e.g. `tables/main.toml › GRA › cube_pad › stage2`.
@@ -65,6 +69,7 @@ impl GraphNode {
             run_params: prepared.run_params,
             local: prepared.local,
             inputs,
+            input_sources: BTreeMap::new(),
             outputs: prepared.signature.outputs,
             determinism: prepared.determinism,
             output_items: prepared.output_items,
@@ -98,6 +103,7 @@ impl GraphNode {
             run_params,
             local,
             inputs: BTreeMap::new(),
+            input_sources: BTreeMap::new(),
             outputs,
             determinism,
             output_items: BTreeMap::new(),
@@ -218,12 +224,10 @@ impl<'a> GraphBuilder<'a> {
             let inputs = self.connect_inputs(spec, &indices)?;
             op.check_inputs(&prepared.run_params, &self.producers(&inputs))
                 .map_err(|e| self.node_params_error(spec, e))?;
-            let index = self.graph.insert(GraphNode::new(
-                op,
-                prepared,
-                inputs,
-                format!("{context} › {name}"),
-            ));
+            let input_sources = self.input_sources(&inputs);
+            let mut node = GraphNode::new(op, prepared, inputs, format!("{context} › {name}"));
+            node.input_sources = input_sources;
+            let index = self.graph.insert(node);
             indices.insert(name, index);
         }
         Ok(indices)
@@ -331,6 +335,23 @@ impl<'a> GraphBuilder<'a> {
             inputs.insert(input.clone(), (producer, reference.output.clone()));
         }
         Ok(inputs)
+    }
+
+    /// The files or folders `source` nodes read for the inputs they feed.
+    fn input_sources(
+        &self,
+        inputs: &BTreeMap<String, (usize, String)>,
+    ) -> BTreeMap<String, std::path::PathBuf> {
+        inputs
+            .iter()
+            .filter_map(|(input, (producer, _))| {
+                let node = &self.graph.nodes[*producer];
+                let path = node.local["path"]
+                    .as_str()
+                    .filter(|_| node.op == "source")?;
+                Some((input.clone(), std::path::PathBuf::from(path)))
+            })
+            .collect()
     }
 
     /// What the op's `check_inputs` may know of each input's producer.

@@ -29,6 +29,7 @@ pub struct RunContext<'a> {
     pub threads: usize,
     store: &'a Store,
     inputs: BTreeMap<String, Digest>,
+    input_sources: &'a BTreeMap<String, PathBuf>,
     work_dir: PathBuf,
     declared_outputs: &'a [String],
     outputs: BTreeMap<String, Digest>,
@@ -45,6 +46,7 @@ impl<'a> RunContext<'a> {
         threads: usize,
         store: &'a Store,
         inputs: BTreeMap<String, Digest>,
+        input_sources: &'a BTreeMap<String, PathBuf>,
         work_dir: PathBuf,
         declared_outputs: &'a [String],
         progress: &'a (dyn Fn(Progress) + Sync),
@@ -56,6 +58,7 @@ impl<'a> RunContext<'a> {
             threads,
             store,
             inputs,
+            input_sources,
             work_dir,
             declared_outputs,
             outputs: BTreeMap::new(),
@@ -67,6 +70,12 @@ impl<'a> RunContext<'a> {
     /// The names of the connected inputs.
     pub fn input_names(&self) -> impl Iterator<Item = &str> {
         self.inputs.keys().map(String::as_str)
+    }
+
+    /// The file or folder the user's `source` node reads for input `name`, when one feeds it
+    /// (for messages that name the user's file instead of its copy in the work folder).
+    pub fn input_source_path(&self, name: &str) -> Option<&Path> {
+        self.input_sources.get(name).map(PathBuf::as_path)
     }
 
     pub fn has_input(&self, name: &str) -> bool {

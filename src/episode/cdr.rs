@@ -37,6 +37,9 @@ impl CdrWriter {
     pub fn bool(&mut self, value: bool) {
         self.buffer.push(value as u8);
     }
+    pub fn u8(&mut self, value: u8) {
+        self.buffer.push(value);
+    }
     pub fn u32(&mut self, value: u32) {
         self.align(4);
         self.buffer.extend_from_slice(&value.to_le_bytes());
@@ -154,6 +157,9 @@ impl<'a> CdrReader<'a> {
 
     pub fn bool(&mut self, field: &'static str) -> Result<bool, CdrError> {
         Ok(self.take(1, field)?[0] != 0)
+    }
+    pub fn u8(&mut self, field: &'static str) -> Result<u8, CdrError> {
+        Ok(self.take(1, field)?[0])
     }
     pub fn u32(&mut self, field: &'static str) -> Result<u32, CdrError> {
         self.align(4);

@@ -1,32 +1,38 @@
-//! `check`: validates an episode file against the layout (docs/formats.md) and lists every
-//! problem it finds, each with its topic and log time where it has one: missing or mistyped
-//! topics, missing or unparsable attachments and metadata, calibration that disagrees with
-//! `camera_info`, and the first message-level error the reader meets (NaN pose, clock running
-//! backwards, gap, undecodable frame). A file that is not readable MCAP at all (truncated, bad
-//! CRC) is an `Err`: nothing else can be checked.
+//! `check`: validates a recording (an MCAP file or a rosbag2 folder) the way the pipeline
+//! reads it, through the same reader and the same mapping, and lists every problem in one
+//! report, each with its topic and log time where it has one and the fix: missing or mistyped
+//! topics (with "map it with …" when a topic of the right type has another name), joints
+//! that are not in the joint states, missing extrinsics, a recorded calibration that
+//! disagrees with the recipe's camera, NaNs, clocks running backwards, gaps, undecodable
+//! frames. It demands nothing the pipeline does not need (no attachments, no metadata record
+//! when the mapping supplies its facts). A file that is not readable MCAP at all (missing,
+//! truncated, bad CRC) is an `Err`: nothing else can be checked.
 
-use super::calibration_file::CalibrationFile;
 use super::error::EpisodeError;
-use super::layout::*;
-use super::mcap_info::{McapInfo, mcap_info_bytes};
-use super::mcap_reader::{ReadOptions, read_episode_bytes};
+use super::mcap_reader::{ReadOptions, ReadSetup, read_parts, read_recording};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-/// One thing wrong with the file.
+/// One thing wrong with the recording.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct Problem {
     pub topic: Option<String>,
     pub log_time_ns: Option<u64>,
     pub message: String,
+    /// What to do about it, where the reader knows.
+    pub fix: Option<String>,
 }
 
-/// The verdict on one file.
+/// The verdict on one recording.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct CheckReport {
     pub file: PathBuf,
-    /// Cameras found (image topics that follow the layout).
-    pub cameras: Vec<String>,
+    /// The image topic read.
+    pub image_topic: String,
+    /// Control steps of the episode (0 when it has problems).
+    pub steps: usize,
+    /// What the reader derived because the recording lacks it.
+    pub derived: Vec<String>,
     pub problems: Vec<Problem>,
 }
 
@@ -41,10 +47,15 @@ impl fmt::Display for CheckReport {
         if self.is_ok() {
             return writeln!(
                 f,
-                "{}: valid episode ({} camera(s): {})",
+                "{}: valid episode ({} steps, image `{}`{})",
                 self.file.display(),
-                self.cameras.len(),
-                self.cameras.join(", ")
+                self.steps,
+                self.image_topic,
+                if self.derived.is_empty() {
+                    String::new()
+                } else {
+                    format!("; derived: {}", self.derived.join(", "))
+                }
             );
         }
         writeln!(
@@ -55,256 +66,103 @@ impl fmt::Display for CheckReport {
         )?;
         for p in &self.problems {
             let place = match (&p.topic, p.log_time_ns) {
-                (Some(t), Some(ns)) => format!("{t} @ {ns} ns: "),
-                (Some(t), None) => format!("{t}: "),
+                (Some(t), Some(ns)) if !p.message.contains(&ns.to_string()) => {
+                    format!("{t} @ {ns} ns: ")
+                }
+                (Some(t), None) if !p.message.contains(t.as_str()) => format!("{t}: "),
                 _ => String::new(),
             };
             writeln!(f, "  - {place}{}", p.message)?;
+            if let Some(fix) = &p.fix {
+                writeln!(f, "    fix: {fix}")?;
+            }
         }
         Ok(())
     }
 }
 
-/// Checks `path`.
+/// Checks the recording at `path` (an MCAP file or a rosbag2 folder).
+pub fn check_recording(
+    path: &Path,
+    options: &ReadOptions,
+    setup: &ReadSetup<'_>,
+) -> Result<CheckReport, EpisodeError> {
+    report_of(path, options, setup, read_recording(path, options, setup))
+}
+
+/// Checks an episode file of gra-repro's layout at `control_hz`.
 pub fn check_episode(path: &Path, control_hz: f64) -> Result<CheckReport, EpisodeError> {
-    let bytes = std::fs::read(path).map_err(|source| EpisodeError::Io {
-        file: path.to_path_buf(),
-        source,
-    })?;
-    check_episode_bytes(&bytes, path, control_hz)
+    let options = ReadOptions {
+        control_hz,
+        ..Default::default()
+    };
+    check_recording(path, &options, &ReadSetup::default())
 }
 
-fn problem(topic: Option<&str>, message: String) -> Problem {
-    Problem {
-        topic: topic.map(str::to_string),
-        log_time_ns: None,
-        message,
-    }
-}
-
-/// Checks an episode held in memory; `file` names it.
+/// Checks an episode held in memory (gra-repro's layout); `file` names it.
 pub fn check_episode_bytes(
     bytes: &[u8],
     file: &Path,
     control_hz: f64,
 ) -> Result<CheckReport, EpisodeError> {
-    let info = mcap_info_bytes(bytes, file)?;
-    let mut problems = Vec::new();
-    if info.profile != PROFILE {
-        problems.push(problem(
-            None,
-            format!(
-                "MCAP profile is `{}`, the layout uses `{PROFILE}`",
-                info.profile
-            ),
-        ));
-    }
-    let cameras: Vec<String> = info
-        .channels
-        .iter()
-        .filter_map(|c| camera_of_image_topic(&c.topic).map(str::to_string))
-        .collect::<std::collections::BTreeSet<_>>()
-        .into_iter()
-        .collect();
-    if cameras.is_empty() {
-        problems.push(problem(
-            None,
-            format!("no camera: no topic named like `{}`", image_topic("<name>")),
-        ));
-    }
-    let mut required: Vec<(String, super::ros2_messages::Ros2Type)> = Vec::new();
-    for camera in &cameras {
-        for entry in required_topics(camera) {
-            if !required.iter().any(|(t, _)| *t == entry.0) {
-                required.push(entry);
-            }
-        }
-    }
-    if cameras.is_empty() {
-        required = required_topics("")
-            .into_iter()
-            .filter(|(t, _)| !t.starts_with("/camera/"))
-            .collect();
-    }
-    for (topic, ty) in &required {
-        check_topic(&info, topic, ty.schema_name(), &mut problems);
-    }
-    check_attachments_and_metadata(bytes, file, &info, &cameras, &mut problems)?;
-    // Message-level checks: the reader, once per camera, if the structure is sound.
-    if problems.is_empty() {
-        for camera in &cameras {
-            let options = ReadOptions {
-                camera: camera.clone(),
-                control_hz,
-                ..Default::default()
-            };
-            if let Err(error) = read_episode_bytes(bytes, file, &options) {
-                problems.push(reader_problem(error));
-            }
-        }
-    }
-    Ok(CheckReport {
-        file: file.to_path_buf(),
-        cameras,
-        problems,
-    })
-}
-
-fn check_topic(info: &McapInfo, topic: &str, schema: &str, problems: &mut Vec<Problem>) {
-    let channels: Vec<_> = info.channels.iter().filter(|c| c.topic == topic).collect();
-    if channels.is_empty() {
-        problems.push(problem(
-            Some(topic),
-            format!("missing topic (expected {schema})"),
-        ));
-        return;
-    }
-    for c in &channels {
-        let found = c.schema_name.as_deref().unwrap_or("no schema");
-        if found != schema
-            || c.schema_encoding.as_deref() != Some(SCHEMA_ENCODING)
-            || c.message_encoding != MESSAGE_ENCODING
-        {
-            problems.push(problem(
-                Some(topic),
-                format!(
-                    "schema `{found}` ({}/{}), expected `{schema}` ({SCHEMA_ENCODING}/{MESSAGE_ENCODING})",
-                    c.schema_encoding.as_deref().unwrap_or("-"),
-                    c.message_encoding
-                ),
-            ));
-        }
-    }
-    if channels.iter().map(|c| c.messages).sum::<u64>() == 0 {
-        problems.push(problem(Some(topic), "topic has no messages".into()));
-    }
-}
-
-fn check_attachments_and_metadata(
-    bytes: &[u8],
-    file: &Path,
-    info: &McapInfo,
-    cameras: &[String],
-    problems: &mut Vec<Problem>,
-) -> Result<(), EpisodeError> {
-    let mut urdf = None;
-    let mut calibration = None;
-    let mut visit = |record: &mcap::records::Record<'_>| -> Result<(), EpisodeError> {
-        if let mcap::records::Record::Attachment { header, data, .. } = record {
-            if header.name == URDF_ATTACHMENT {
-                urdf = Some(data.to_vec());
-            } else if header.name == CALIBRATION_ATTACHMENT {
-                calibration = Some(data.to_vec());
-            }
-        }
-        Ok(())
+    let options = ReadOptions {
+        control_hz,
+        ..Default::default()
     };
-    super::mcap_scan::scan_records(
-        bytes,
+    let setup = ReadSetup::default();
+    let parts = [(file.to_path_buf(), bytes.to_vec())];
+    report_of(
         file,
-        super::mcap_scan::ChunkView::RecordsOnly,
-        &mut visit,
-    )?;
-    match urdf {
-        None => problems.push(problem(
-            None,
-            format!("missing attachment `{URDF_ATTACHMENT}`"),
-        )),
-        Some(data) => match String::from_utf8(data) {
-            Err(_) => problems.push(problem(None, format!("`{URDF_ATTACHMENT}` is not UTF-8"))),
-            Ok(text) => {
-                if let Err(e) = urdf_rs::read_from_string(&text) {
-                    problems.push(problem(
-                        None,
-                        format!("`{URDF_ATTACHMENT}` is not a URDF: {e}"),
-                    ));
-                }
-            }
-        },
-    }
-    match calibration.map(|d| String::from_utf8(d).map_err(|e| e.to_string())) {
-        None => problems.push(problem(
-            None,
-            format!("missing attachment `{CALIBRATION_ATTACHMENT}`"),
-        )),
-        Some(Err(e)) => problems.push(problem(None, format!("`{CALIBRATION_ATTACHMENT}`: {e}"))),
-        Some(Ok(text)) => match CalibrationFile::from_toml(&text) {
-            Err(e) => problems.push(problem(None, format!("`{CALIBRATION_ATTACHMENT}`: {e}"))),
-            Ok(file) => {
-                for camera in cameras {
-                    match file.camera.iter().find(|c| c.name == *camera) {
-                        None => problems.push(problem(
-                            None,
-                            format!("`{CALIBRATION_ATTACHMENT}` has no camera `{camera}`"),
-                        )),
-                        Some(c) if c.to_camera().is_none() => problems.push(problem(
-                            None,
-                            format!("`{CALIBRATION_ATTACHMENT}` camera `{camera}`: non-finite values or zero quaternion"),
-                        )),
-                        Some(_) => {}
-                    }
-                }
-            }
-        },
-    }
-    match info.metadata.get(METADATA_NAME) {
-        None => problems.push(problem(
-            None,
-            format!(
-                "missing metadata record `{METADATA_NAME}` (task, instruction, episode_id, success)"
-            ),
-        )),
-        Some(m) => {
-            for key in ["task", "instruction", "episode_id", "success"] {
-                if !m.contains_key(key) {
-                    problems.push(problem(
-                        None,
-                        format!("metadata `{METADATA_NAME}` lacks `{key}`"),
-                    ));
-                }
-            }
-            if let Some(v) = m.get("success").filter(|v| *v != "true" && *v != "false") {
-                problems.push(problem(
-                    None,
-                    format!("metadata `success` is `{v}`, expected true or false"),
-                ));
-            }
-            if let Some(v) = m.get("layout").filter(|v| *v != LAYOUT_VERSION) {
-                problems.push(problem(
-                    None,
-                    format!("layout `{v}`, this reader knows `{LAYOUT_VERSION}`"),
-                ));
-            }
-        }
-    }
-    Ok(())
+        &options,
+        &setup,
+        read_parts(&parts, file, &options, &setup),
+    )
 }
 
-/// A reader error as a problem, keeping its place.
-fn reader_problem(error: EpisodeError) -> Problem {
-    let place = match &error {
-        EpisodeError::NonMonotonicClock { place, .. }
-        | EpisodeError::NonFinite { place, .. }
-        | EpisodeError::BadMessage { place, .. } => Some(place.clone()),
-        EpisodeError::Gap { topic, .. } | EpisodeError::MissingTopic { topic, .. } => {
-            Some(super::error::LogPlace {
-                topic: Some(topic.clone()),
-                log_time_ns: None,
-            })
+fn report_of(
+    path: &Path,
+    options: &ReadOptions,
+    setup: &ReadSetup<'_>,
+    outcome: Result<(super::Episode, super::ReadReport), EpisodeError>,
+) -> Result<CheckReport, EpisodeError> {
+    let image_topic = match setup.mapping {
+        Some(mapping) => mapping.topics.image.clone(),
+        None => super::layout::image_topic(&options.camera),
+    };
+    let mut report = CheckReport {
+        file: path.to_path_buf(),
+        image_topic,
+        steps: 0,
+        derived: Vec::new(),
+        problems: Vec::new(),
+    };
+    match outcome {
+        Ok((episode, read)) => {
+            report.steps = episode.steps.len();
+            report.derived = read.derived;
         }
-        _ => None,
+        Err(error) if error.is_unreadable() => return Err(error),
+        Err(error) => report.problems = error.problems().into_iter().map(problem).collect(),
     }
-    .unwrap_or_default();
+    Ok(report)
+}
+
+/// A reader error as a problem, keeping its place and its fix.
+pub fn problem(error: &EpisodeError) -> Problem {
+    let place = error.place();
+    let (message, fix) = error.message_and_fix();
     Problem {
         topic: place.topic,
         log_time_ns: place.log_time_ns,
-        message: error.to_string(),
+        message,
+        fix,
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::episode::layout::*;
     use crate::episode::mcap_writer::{EpisodeWriter, WriterOptions, episode_to_mcap_bytes};
     use crate::episode::ros2_messages::{Ros2Type, encode_float64};
     use crate::episode::synthetic::{SyntheticSpec, synthetic_episode};
@@ -317,7 +175,8 @@ mod tests {
             episode_to_mcap_bytes(&episode, DEFAULT_CAMERA, &WriterOptions::default()).unwrap();
         let report = check_episode_bytes(&bytes, Path::new("ok.mcap"), 10.0).unwrap();
         assert!(report.is_ok(), "{report}");
-        assert_eq!(report.cameras, vec![DEFAULT_CAMERA.to_string()]);
+        assert_eq!(report.image_topic, image_topic(DEFAULT_CAMERA));
+        assert!(report.derived.is_empty(), "{:?}", report.derived);
     }
 
     #[test]
@@ -341,12 +200,12 @@ mod tests {
         let bytes = w.finish(&episode.meta, 10.0, None).unwrap();
         let report = check_episode_bytes(&bytes, Path::new("bad.mcap"), 10.0).unwrap();
         let text = report.to_string();
+        // Every problem at once; no attachment is demanded (the pipeline needs none).
         let expect = [
-            "/robot/joint_states: missing topic",
-            "/robot/gripper_width: missing topic",
-            "/instruction: missing topic",
-            "/robot/ee_pose: schema `std_msgs/msg/Float64`",
-            "missing attachment `robot.urdf`",
+            "required topic `/robot/joint_states` is missing",
+            "required topic `/robot/gripper_width` is missing",
+            "required topic `/instruction` is missing",
+            "topic `/robot/ee_pose` has schema `std_msgs/msg/Float64",
         ];
         for e in expect {
             assert!(text.contains(e), "`{e}` not in:\n{text}");

@@ -57,6 +57,10 @@ pub enum EpisodeError {
         topic: String,
         /// Topics that are present, to help spot a renamed camera.
         available: Vec<String>,
+        /// The mapping role the topic plays (`image`, `joint_states`, …), when known.
+        role: Option<&'static str>,
+        /// Present topics whose message type fits the role: "map it with …".
+        candidates: Vec<String>,
     },
     /// A topic carries a schema or message encoding other than the layout's.
     WrongSchema {
@@ -101,6 +105,91 @@ pub enum EpisodeError {
     BadParameter { name: &'static str, detail: String },
     /// A dataset file that is not in the documented binary format.
     BadDataset { file: PathBuf, detail: String },
+    /// Several problems of one recording, every one found in one pass (each one of the
+    /// variants above).
+    Invalid {
+        file: PathBuf,
+        problems: Vec<EpisodeError>,
+    },
+}
+
+impl EpisodeError {
+    /// Whether the file could not be read as MCAP at all (missing, truncated, corrupt): nothing
+    /// in it could be checked. `episode check` exits 2 for these, 1 for the others.
+    pub fn is_unreadable(&self) -> bool {
+        matches!(
+            self,
+            EpisodeError::Io { .. }
+                | EpisodeError::Truncated { .. }
+                | EpisodeError::BadCrc { .. }
+                | EpisodeError::Malformed { .. }
+        )
+    }
+
+    /// The place of a problem (topic and log time) where it has one.
+    pub fn place(&self) -> LogPlace {
+        match self {
+            EpisodeError::NonMonotonicClock { place, .. }
+            | EpisodeError::NonFinite { place, .. }
+            | EpisodeError::BadMessage { place, .. } => place.clone(),
+            EpisodeError::Gap { topic, .. }
+            | EpisodeError::MissingTopic { topic, .. }
+            | EpisodeError::WrongSchema { topic, .. } => LogPlace {
+                topic: Some(topic.clone()),
+                log_time_ns: None,
+            },
+            _ => LogPlace::default(),
+        }
+    }
+
+    /// The problems this error stands for: itself, or those of an `Invalid`.
+    pub fn problems(&self) -> Vec<&EpisodeError> {
+        match self {
+            EpisodeError::Invalid { problems, .. } => problems.iter().collect(),
+            other => vec![other],
+        }
+    }
+
+    /// One error from the problems of `file`: the problem itself when there is one.
+    pub fn from_problems(file: &std::path::Path, mut problems: Vec<EpisodeError>) -> Option<Self> {
+        match problems.len() {
+            0 => None,
+            1 => problems.pop(),
+            _ => Some(EpisodeError::Invalid {
+                file: file.to_path_buf(),
+                problems,
+            }),
+        }
+    }
+
+    /// The message without the file name and the hint, and the hint: a problem's two parts.
+    pub fn message_and_fix(&self) -> (String, Option<String>) {
+        let text = self.to_string();
+        let file_prefix = match self {
+            EpisodeError::Io { file, .. }
+            | EpisodeError::Truncated { file, .. }
+            | EpisodeError::BadCrc { file, .. }
+            | EpisodeError::Malformed { file, .. }
+            | EpisodeError::MissingTopic { file, .. }
+            | EpisodeError::WrongSchema { file, .. }
+            | EpisodeError::BadMessage { file, .. }
+            | EpisodeError::NonMonotonicClock { file, .. }
+            | EpisodeError::NonFinite { file, .. }
+            | EpisodeError::Gap { file, .. }
+            | EpisodeError::BadMetadata { file, .. }
+            | EpisodeError::BadDataset { file, .. }
+            | EpisodeError::Invalid { file, .. } => Some(format!("{}: ", show(file))),
+            EpisodeError::BadParameter { .. } => None,
+        };
+        let body = match file_prefix {
+            Some(prefix) => text.strip_prefix(&prefix).unwrap_or(&text).to_string(),
+            None => text,
+        };
+        match body.split_once("\n\nhint: ") {
+            Some((message, fix)) => (message.to_string(), Some(fix.to_string())),
+            None => (body, None),
+        }
+    }
 }
 
 fn show(file: &std::path::Path) -> String {
@@ -143,13 +232,41 @@ impl fmt::Display for EpisodeError {
                 file,
                 topic,
                 available,
-            } => write!(
-                f,
-                "{}: required topic `{topic}` is missing; present topics: [{}]\n\nhint: \
-                 choose the camera with its topic, or see docs/formats.md for the layout",
-                show(file),
-                available.join(", ")
-            ),
+                role,
+                candidates,
+            } => {
+                let what = match role {
+                    Some(role) => format!("topic `{topic}` (role `{role}`)"),
+                    None => format!("required topic `{topic}`"),
+                };
+                write!(
+                    f,
+                    "{}: {what} is missing; present topics: [{}]",
+                    show(file),
+                    available.join(", ")
+                )?;
+                match (role, candidates.as_slice()) {
+                    (Some(role), [first, ..]) => write!(
+                        f,
+                        "\n\nhint: map it with `{role} = \"{first}\"` in the mapping's [topics]{}",
+                        if candidates.len() > 1 {
+                            format!(" (topics of that type: {})", candidates.join(", "))
+                        } else {
+                            String::new()
+                        }
+                    ),
+                    (Some(role), []) => write!(
+                        f,
+                        "\n\nhint: record that topic, or name the recording's `{role}` topic in \
+                         the mapping's [topics] (docs/formats.md §1, \"Reading\")"
+                    ),
+                    (None, _) => write!(
+                        f,
+                        "\n\nhint: choose the camera with its topic, or see docs/formats.md for \
+                         the layout"
+                    ),
+                }
+            }
             WrongSchema {
                 file,
                 topic,
@@ -157,7 +274,8 @@ impl fmt::Display for EpisodeError {
                 found,
             } => write!(
                 f,
-                "{}: topic `{topic}` has schema `{found}`, the layout expects `{expected}`",
+                "{}: topic `{topic}` has schema `{found}`, the layout expects `{expected}`\n\nhint: \
+                 map the role to a topic of that type in the mapping's [topics]",
                 show(file)
             ),
             BadMessage {
@@ -183,7 +301,9 @@ impl fmt::Display for EpisodeError {
             ),
             NonFinite { file, place, field } => write!(
                 f,
-                "{}: `{field}` is NaN, infinite or a zero quaternion on {place}",
+                "{}: `{field}` is NaN, infinite or a zero quaternion on {place}\n\nhint: the \
+                 recorder published an invalid value: cut the episode before that message, or \
+                 leave the message out (e.g. `mcap filter --end`)",
                 show(file)
             ),
             Gap {
@@ -204,6 +324,23 @@ impl fmt::Display for EpisodeError {
             BadParameter { name, detail } => write!(f, "parameter `{name}`: {detail}"),
             BadDataset { file, detail } => {
                 write!(f, "{}: not a gra dataset file: {detail}", show(file))
+            }
+            Invalid { file, problems } => {
+                write!(f, "{}: {} problems", show(file), problems.len())?;
+                for problem in problems {
+                    let place = problem.place();
+                    let (message, fix) = problem.message_and_fix();
+                    let at = match (&place.topic, place.log_time_ns) {
+                        (Some(t), Some(ns)) => format!("{t} @ {ns} ns: "),
+                        (Some(t), None) if !message.contains(t.as_str()) => format!("{t}: "),
+                        _ => String::new(),
+                    };
+                    write!(f, "\n  - {at}{message}")?;
+                    if let Some(fix) = fix {
+                        write!(f, "\n    fix: {fix}")?;
+                    }
+                }
+                Ok(())
             }
         }
     }

@@ -75,6 +75,51 @@ fn decode_jpeg(bytes: &[u8]) -> Result<RgbImage, String> {
     })
 }
 
+/// The raw encodings [`decode_raw_frame`] converts (`sensor_msgs/Image`'s `encoding`).
+pub const RAW_ENCODINGS: [&str; 3] = ["rgb8", "bgr8", "mono8"];
+
+/// Converts a raw `sensor_msgs/Image` (rgb8, bgr8 or mono8, `step` bytes per row) to RGB8.
+pub fn decode_raw_frame(
+    width: u32,
+    height: u32,
+    encoding: &str,
+    step: u32,
+    data: &[u8],
+) -> Result<RgbImage, String> {
+    let channels = match encoding {
+        "rgb8" | "bgr8" => 3,
+        "mono8" => 1,
+        other => {
+            return Err(format!(
+                "raw image encoding `{other}` is not read (only {})",
+                RAW_ENCODINGS.join(", ")
+            ));
+        }
+    };
+    let row = width as usize * channels;
+    let step = step as usize;
+    if step < row || data.len() < step * (height as usize).saturating_sub(1) + row {
+        return Err(format!(
+            "{width}×{height} `{encoding}` image needs {row} bytes per row, the message has              step {step} and {} bytes",
+            data.len()
+        ));
+    }
+    let mut out = Vec::with_capacity(width as usize * height as usize * 3);
+    for y in 0..height as usize {
+        let line = &data[y * step..y * step + row];
+        match encoding {
+            "rgb8" => out.extend_from_slice(line),
+            "bgr8" => out.extend(line.chunks_exact(3).flat_map(|p| [p[2], p[1], p[0]])),
+            _ => out.extend(line.iter().flat_map(|&g| [g, g, g])),
+        }
+    }
+    Ok(RgbImage {
+        width,
+        height,
+        data: out,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -88,5 +133,19 @@ mod tests {
         assert!(decode_frame(b"not an image").is_err());
         assert!(decode_frame(&[0x89, b'P', b'N', b'G', 0, 0]).is_err());
         assert!(decode_frame(&[0xFF, 0xD8, 0xFF, 0x00]).is_err());
+    }
+
+    #[test]
+    fn raw_frames_convert_with_their_row_step_and_others_are_named() {
+        // 2×2 bgr8 with a padded step of 8 bytes per row.
+        let data = [1, 2, 3, 4, 5, 6, 0, 0, 7, 8, 9, 10, 11, 12, 0, 0];
+        let image = decode_raw_frame(2, 2, "bgr8", 8, &data).unwrap();
+        assert_eq!(image.get(0, 0), [3, 2, 1]);
+        assert_eq!(image.get(1, 1), [12, 11, 10]);
+        let mono = decode_raw_frame(1, 1, "mono8", 1, &[9]).unwrap();
+        assert_eq!(mono.get(0, 0), [9, 9, 9]);
+        let error = decode_raw_frame(1, 1, "16UC1", 2, &[0, 0]).unwrap_err();
+        assert!(error.contains("16UC1"), "{error}");
+        assert!(decode_raw_frame(2, 2, "rgb8", 6, &[0; 10]).is_err());
     }
 }

@@ -1,26 +1,39 @@
-//! Reads an episode MCAP file (layout in docs/formats.md) into an [`Episode`] on the control
-//! clock. It accepts what real recorders produce: chunked or not, any compression, with or
-//! without summary, messages out of log-time order (each stream is sorted by log time), extra
-//! topics (ignored, listed in the report) and several cameras (one chosen by name). The control
-//! clock starts at the first commanded action and ticks at `control_hz` until the last one;
-//! every stream is resampled onto it by [`ResampleRule`], and ticks without a sample within the
-//! maximum skew are gaps, reported and then either fatal or dropped ([`GapPolicy`]).
+//! Reads a recording into an [`Episode`] on the control clock, through a reader mapping
+//! ([`EpisodeMapping`]: which topic plays which role; without one, the layout gra-repro writes).
+//! A recording is one MCAP file or a rosbag2 folder (`metadata.yaml` + split files, read in
+//! order as one episode). It accepts what real recorders produce: chunked or not, any
+//! compression, with or without summary, messages out of log-time order (each stream is sorted
+//! by log time), extra topics (ignored, listed in the report), raw or compressed images, joint
+//! states with other joints in any order. What a bag lacks is derived: the EE pose by FK of the
+//! arm joints, the gripper width from the finger joints, the actions from consecutive EE poses,
+//! task and instruction from the mapping. The control clock starts at the first commanded
+//! action (or, without actions, where the image and joint streams overlap) and ticks at
+//! `control_hz`; every stream is resampled onto it by [`ResampleRule`], and ticks without a
+//! sample within the maximum skew are gaps, reported and then either fatal or dropped
+//! ([`GapPolicy`]).
+//!
+//! Validation is this read: every problem the pass and the assembly meet is collected, and a
+//! recording with any is one error listing them all ([`EpisodeError::Invalid`]; a single
+//! problem is returned as itself). `episode check` reports the same list.
 
-use super::calibration_file::{CalibrationFile, isometry};
-use super::error::{EpisodeError, LogPlace};
-use super::frame_codec::decode_frame;
+use super::calibration_check::compare_cameras;
+use super::error::EpisodeError;
+use super::frame_codec::{decode_frame, decode_raw_frame};
+use super::joint_selection::{finger_width, franka_fingers, select_arm};
 use super::layout::*;
-use super::mcap_scan::{ChunkView, scan_records};
+use super::mapping::{EpisodeMapping, Role};
+use super::recording::{Frame, Joints, Recording, Sample, gather_recording, place};
 use super::resample::{GapRun, Interpolation, Pick, ResampleRule, gap_runs, pick};
-use super::ros2_messages::*;
+use super::rosbag2_folder::{is_rosbag2_folder, rosbag2_files};
+use super::tf_tree::TfTree;
 use super::{Episode, EpisodeMeta, EpisodeStep};
 use crate::camera::Camera;
 use crate::image::RgbImage;
-use mcap::records::Record;
+use crate::robot::{Robot, SerialChain};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use rayon::prelude::*;
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// What to do with control ticks where a stream has a gap.
 #[derive(
@@ -28,7 +41,7 @@ use std::path::Path;
 )]
 #[serde(rename_all = "snake_case")]
 pub enum GapPolicy {
-    /// The first gap is an error (`EpisodeError::Gap`).
+    /// Every gap is a problem (`EpisodeError::Gap`).
     Fail,
     /// Ticks with a gap on any stream are left out of the episode (listed in the report).
     DropSteps,
@@ -38,7 +51,8 @@ pub enum GapPolicy {
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReadOptions {
-    /// The camera to read (its topics are `/camera/<name>/…`). Default `third_person`.
+    /// The camera of gra-repro's layout to read (its topics are `/camera/<name>/…`) when no
+    /// mapping names the topics. Default `third_person`.
     pub camera: String,
     /// Control rate, Hz. Default 10.
     pub control_hz: f64,
@@ -58,10 +72,20 @@ impl Default for ReadOptions {
     }
 }
 
+/// What the recipe brings to a read beside the options: the mapping (default: gra-repro's
+/// layout), the URDF for joint names and FK (default: the episode's `robot.urdf` attachment),
+/// and the recipe's camera, which the recorded calibration must match.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ReadSetup<'a> {
+    pub mapping: Option<&'a EpisodeMapping>,
+    pub robot: Option<&'a Robot>,
+    pub camera: Option<&'a Camera>,
+}
+
 /// What the reader found and did, beside the episode.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct ReadReport {
-    /// Messages per layout topic that was read.
+    /// Messages per mapped topic that was read.
     pub messages: BTreeMap<String, usize>,
     /// Topics present but not used (other cameras, extra sensors).
     pub ignored_topics: Vec<String>,
@@ -73,58 +97,72 @@ pub struct ReadReport {
     pub dropped_steps: Vec<usize>,
     /// Ticks on the full control clock.
     pub ticks: usize,
+    /// What was derived because the recording lacks it (`ee_pose`, `gripper`, `action`,
+    /// `task`, `instruction`, `episode_id`, `success`).
+    pub derived: Vec<String>,
 }
 
-/// One message of a stream: its log time and decoded value.
-struct Sample<T> {
-    log_time_ns: u64,
-    stamp_ns: Option<u64>,
-    value: T,
-}
-
-/// Everything gathered in the pass over the file.
-#[derive(Default)]
-struct Gathered {
-    schemas: BTreeMap<u16, (String, String)>,
-    channels: BTreeMap<u16, String>,
-    counts: BTreeMap<String, usize>,
-    images: Vec<Sample<Vec<u8>>>,
-    camera_info: Option<CameraInfo>,
-    transforms: Vec<TransformStamped>,
-    joints: Vec<Sample<Vec<f64>>>,
-    poses: Vec<Sample<Isometry3<f64>>>,
-    gripper: Vec<Sample<f64>>,
-    actions: Vec<Sample<[f64; 7]>>,
-    instruction: Option<String>,
-    urdf: Option<String>,
-    calibration: Option<CalibrationFile>,
-    metadata: Option<BTreeMap<String, String>>,
-}
-
-fn place(topic: &str, log_time_ns: u64) -> LogPlace {
-    LogPlace {
-        topic: Some(topic.to_string()),
-        log_time_ns: Some(log_time_ns),
-    }
-}
-
-/// Reads `path` (one read into memory).
+/// Reads `path` (an MCAP file or a rosbag2 folder) with gra-repro's layout.
 pub fn read_episode(
     path: &Path,
     options: &ReadOptions,
 ) -> Result<(Episode, ReadReport), EpisodeError> {
-    let bytes = std::fs::read(path).map_err(|source| EpisodeError::Io {
-        file: path.to_path_buf(),
-        source,
-    })?;
-    read_episode_bytes(&bytes, path, options)
+    read_recording(path, options, &ReadSetup::default())
 }
 
-/// Reads an episode from bytes; `file` names it in errors.
+/// The files of a recording with their bytes: the file itself, or a rosbag2 folder's files in
+/// the order its `metadata.yaml` lists them.
+pub fn recording_parts(path: &Path) -> Result<Vec<(PathBuf, Vec<u8>)>, EpisodeError> {
+    let files = if is_rosbag2_folder(path) {
+        rosbag2_files(path)?
+    } else {
+        vec![path.to_path_buf()]
+    };
+    files
+        .into_iter()
+        .map(|file| match std::fs::read(&file) {
+            Ok(bytes) => Ok((file, bytes)),
+            Err(source) if source.kind() == std::io::ErrorKind::IsADirectory => {
+                Err(EpisodeError::BadMetadata {
+                    file: file.clone(),
+                    detail: format!(
+                        "a folder without `{}`: not a rosbag2 recording\n\nhint: give an MCAP \
+                         file or a rosbag2 folder (`ros2 bag record -s mcap`)",
+                        super::rosbag2_folder::METADATA_FILE
+                    ),
+                })
+            }
+            Err(source) => Err(EpisodeError::Io { file, source }),
+        })
+        .collect()
+}
+
+/// Reads `path` (an MCAP file or a rosbag2 folder) as `setup` says.
+pub fn read_recording(
+    path: &Path,
+    options: &ReadOptions,
+    setup: &ReadSetup<'_>,
+) -> Result<(Episode, ReadReport), EpisodeError> {
+    let parts = recording_parts(path)?;
+    read_parts(&parts, path, options, setup)
+}
+
+/// Reads an episode from bytes with gra-repro's layout; `file` names it in errors.
 pub fn read_episode_bytes(
     bytes: &[u8],
     file: &Path,
     options: &ReadOptions,
+) -> Result<(Episode, ReadReport), EpisodeError> {
+    let parts = [(file.to_path_buf(), bytes.to_vec())];
+    read_parts(&parts, file, options, &ReadSetup::default())
+}
+
+/// Reads the files of one recording; `label` (the file or folder) names it in errors.
+pub fn read_parts(
+    parts: &[(PathBuf, Vec<u8>)],
+    label: &Path,
+    options: &ReadOptions,
+    setup: &ReadSetup<'_>,
 ) -> Result<(Episode, ReadReport), EpisodeError> {
     if !(options.control_hz.is_finite() && options.control_hz > 0.0) {
         return Err(EpisodeError::BadParameter {
@@ -132,199 +170,42 @@ pub fn read_episode_bytes(
             detail: format!("must be a positive rate in Hz, got {}", options.control_hz),
         });
     }
-    let gathered = gather(bytes, file, &options.camera)?;
-    assemble(gathered, file, options)
+    let layout;
+    let mapping = match setup.mapping {
+        Some(mapping) => mapping,
+        None => {
+            layout = EpisodeMapping::gra_layout(&options.camera);
+            &layout
+        }
+    };
+    let recording = gather_recording(parts, label, mapping)?;
+    Assembly::new(recording, label, options, setup, mapping).run()
 }
 
-/// The topics of the chosen camera.
-struct CameraTopics {
-    image: String,
-    info: String,
+/// A stream's arm joints and finger width after selection by name.
+struct JointStreams {
+    arm: Vec<Sample<Vec<f64>>>,
+    /// Finger width per joint message, when the gripper comes from the joints.
+    fingers: Vec<Sample<f64>>,
 }
 
-fn gather(bytes: &[u8], file: &Path, camera: &str) -> Result<Gathered, EpisodeError> {
-    let topics = CameraTopics {
-        image: image_topic(camera),
-        info: camera_info_topic(camera),
-    };
-    let expected: BTreeMap<String, Ros2Type> = required_topics(camera).into_iter().collect();
-    let mut g = Gathered::default();
-    // The channel table lives beside `g` while scanning: a message borrows its topic from it
-    // while being stored into `g`.
-    let mut channels: BTreeMap<u16, String> = BTreeMap::new();
-    let mut visit = |record: &Record<'_>| -> Result<(), EpisodeError> {
-        match record {
-            Record::Schema { header, .. } => {
-                g.schemas
-                    .insert(header.id, (header.name.clone(), header.encoding.clone()));
-            }
-            Record::Channel(channel) => {
-                check_channel_schema(channel, &expected, &g.schemas, file)?;
-                channels.insert(channel.id, channel.topic.clone());
-            }
-            Record::Message { header, data } => {
-                let Some(topic) = channels.get(&header.channel_id) else {
-                    return Err(EpisodeError::Malformed {
-                        file: file.to_path_buf(),
-                        detail: format!(
-                            "message at log time {} ns on unknown channel {}",
-                            header.log_time, header.channel_id
-                        ),
-                        after: LogPlace::default(),
-                    });
-                };
-                *g.counts.entry(topic.clone()).or_insert(0) += 1;
-                store_message(&mut g, &topics, topic, header.log_time, data, file)?;
-            }
-            Record::Attachment { header, data, .. } => {
-                store_attachment(&mut g, &header.name, data, file)?;
-            }
-            Record::Metadata(m) if m.name == METADATA_NAME => {
-                g.metadata = Some(m.metadata.clone());
-            }
-            _ => {}
-        }
-        Ok(())
-    };
-    scan_records(bytes, file, ChunkView::RecordsOnly, &mut visit)?;
-    g.channels = channels;
-    Ok(g)
+/// The assembly of one recording: checks, derivations and resampling, collecting problems.
+struct Assembly<'a> {
+    g: Recording,
+    label: &'a Path,
+    options: &'a ReadOptions,
+    setup: &'a ReadSetup<'a>,
+    mapping: &'a EpisodeMapping,
+    problems: Vec<EpisodeError>,
+    derived: Vec<String>,
 }
 
-/// Refuses a layout topic whose channel has another schema or encoding than the layout's.
-fn check_channel_schema(
-    channel: &mcap::records::Channel,
-    expected: &BTreeMap<String, Ros2Type>,
-    schemas: &BTreeMap<u16, (String, String)>,
-    file: &Path,
-) -> Result<(), EpisodeError> {
-    let Some(ty) = expected.get(&channel.topic) else {
-        return Ok(());
-    };
-    let (name, encoding) = schemas.get(&channel.schema_id).cloned().unwrap_or_default();
-    if name != ty.schema_name()
-        || encoding != SCHEMA_ENCODING
-        || channel.message_encoding != MESSAGE_ENCODING
-    {
-        return Err(EpisodeError::WrongSchema {
-            file: file.to_path_buf(),
-            topic: channel.topic.clone(),
-            expected: format!(
-                "{} ({SCHEMA_ENCODING}/{MESSAGE_ENCODING})",
-                ty.schema_name()
-            ),
-            found: format!("{name} ({encoding}/{})", channel.message_encoding),
-        });
-    }
-    Ok(())
+fn lerp(a: f64, b: f64, w: f64) -> f64 {
+    a + (b - a) * w
 }
 
-/// Decodes one message of a layout topic into its stream (other topics are only counted).
-fn store_message(
-    g: &mut Gathered,
-    topics: &CameraTopics,
-    topic: &str,
-    t: u64,
-    data: &[u8],
-    file: &Path,
-) -> Result<(), EpisodeError> {
-    let bad = |detail: String| EpisodeError::BadMessage {
-        file: file.to_path_buf(),
-        place: place(topic, t),
-        detail,
-    };
-    let non_finite = |field| EpisodeError::NonFinite {
-        file: file.to_path_buf(),
-        place: place(topic, t),
-        field,
-    };
-    if topic == topics.image {
-        let m = CompressedImage::decode(data).map_err(|e| bad(e.to_string()))?;
-        g.images.push(Sample {
-            log_time_ns: t,
-            stamp_ns: Some(m.header.stamp_ns),
-            value: m.data.to_vec(),
-        });
-    } else if topic == topics.info {
-        if g.camera_info.is_none() {
-            g.camera_info = Some(CameraInfo::decode(data).map_err(|e| bad(e.to_string()))?);
-        }
-    } else if topic == TOPIC_TF_STATIC {
-        g.transforms
-            .extend(decode_tf(data).map_err(|e| bad(e.to_string()))?);
-    } else if topic == TOPIC_JOINT_STATES {
-        let m = JointState::decode(data).map_err(|e| bad(e.to_string()))?;
-        if m.position.iter().any(|v| !v.is_finite()) {
-            return Err(non_finite("joint_states.position"));
-        }
-        g.joints.push(Sample {
-            log_time_ns: t,
-            stamp_ns: Some(m.header.stamp_ns),
-            value: m.position,
-        });
-    } else if topic == TOPIC_EE_POSE {
-        let m = PoseStamped::decode(data).map_err(|e| bad(e.to_string()))?;
-        let pose =
-            isometry(m.position_m, m.orientation_xyzw).ok_or_else(|| non_finite("ee_pose.pose"))?;
-        g.poses.push(Sample {
-            log_time_ns: t,
-            stamp_ns: Some(m.header.stamp_ns),
-            value: pose,
-        });
-    } else if topic == TOPIC_GRIPPER_WIDTH {
-        let width = decode_float64(data).map_err(|e| bad(e.to_string()))?;
-        if !width.is_finite() {
-            return Err(non_finite("gripper_width.data"));
-        }
-        g.gripper.push(Sample {
-            log_time_ns: t,
-            stamp_ns: None,
-            value: width,
-        });
-    } else if topic == TOPIC_ACTION {
-        let values = decode_float64_array(data).map_err(|e| bad(e.to_string()))?;
-        let action: [f64; 7] = values
-            .as_slice()
-            .try_into()
-            .map_err(|_| bad(format!("action has {} values, expected 7", values.len())))?;
-        if action.iter().any(|v| !v.is_finite()) {
-            return Err(non_finite("action.data"));
-        }
-        g.actions.push(Sample {
-            log_time_ns: t,
-            stamp_ns: None,
-            value: action,
-        });
-    } else if topic == TOPIC_INSTRUCTION && g.instruction.is_none() {
-        g.instruction = Some(decode_string(data).map_err(|e| bad(e.to_string()))?);
-    }
-    Ok(())
-}
-
-/// Keeps the URDF and calibration attachments (others are ignored).
-fn store_attachment(
-    g: &mut Gathered,
-    name: &str,
-    data: &[u8],
-    file: &Path,
-) -> Result<(), EpisodeError> {
-    let text = || {
-        String::from_utf8(data.to_vec()).map_err(|_| EpisodeError::BadMetadata {
-            file: file.to_path_buf(),
-            detail: format!("attachment `{name}` is not UTF-8"),
-        })
-    };
-    if name == URDF_ATTACHMENT {
-        g.urdf = Some(text()?);
-    } else if name == CALIBRATION_ATTACHMENT {
-        let parsed =
-            CalibrationFile::from_toml(&text()?).map_err(|e| EpisodeError::BadMetadata {
-                file: file.to_path_buf(),
-                detail: format!("attachment `{CALIBRATION_ATTACHMENT}`: {e}"),
-            })?;
-        g.calibration = Some(parsed);
-    }
-    Ok(())
+fn times<T>(samples: &[Sample<T>]) -> Vec<u64> {
+    samples.iter().map(|s| s.log_time_ns).collect()
 }
 
 /// Sorts a stream by log time and checks that its sensor clock advances with it.
@@ -349,221 +230,677 @@ fn sort_and_check<T>(
     Ok(())
 }
 
-fn missing(file: &Path, topic: &str, g: &Gathered) -> EpisodeError {
-    EpisodeError::MissingTopic {
-        file: file.to_path_buf(),
-        topic: topic.to_string(),
-        available: g
-            .channels
-            .values()
-            .cloned()
-            .collect::<BTreeSet<_>>()
-            .into_iter()
-            .collect(),
+impl<'a> Assembly<'a> {
+    fn new(
+        g: Recording,
+        label: &'a Path,
+        options: &'a ReadOptions,
+        setup: &'a ReadSetup<'a>,
+        mapping: &'a EpisodeMapping,
+    ) -> Self {
+        Self {
+            g,
+            label,
+            options,
+            setup,
+            mapping,
+            problems: Vec::new(),
+            derived: Vec::new(),
+        }
     }
-}
 
-#[allow(non_snake_case)]
-fn camera_from(g: &Gathered, file: &Path, camera: &str) -> Result<Camera, EpisodeError> {
-    let info = g
-        .camera_info
-        .as_ref()
-        .ok_or_else(|| missing(file, &camera_info_topic(camera), g))?;
-    let frame = camera_frame(camera);
-    let from_tf = g
-        .transforms
-        .iter()
-        .find(|t| t.child_frame_id == frame && t.header.frame_id == BASE_FRAME)
-        .and_then(|t| isometry(t.translation_m, t.rotation_xyzw));
-    let from_file = g
-        .calibration
-        .as_ref()
-        .and_then(|c| c.camera.iter().find(|c| c.name == camera))
-        .and_then(|c| c.to_camera())
-        .map(|c| c.base_T_camera);
-    let base_T_camera = from_tf
-        .or(from_file)
-        .ok_or_else(|| EpisodeError::BadMetadata {
-            file: file.to_path_buf(),
-            detail: format!(
-                "no extrinsics for camera `{camera}`: neither a `{TOPIC_TF_STATIC}` transform \
-             {BASE_FRAME} → {frame} nor a `{CALIBRATION_ATTACHMENT}` entry"
-            ),
+    fn file(&self) -> PathBuf {
+        self.label.to_path_buf()
+    }
+
+    fn bad_metadata(&mut self, detail: String) {
+        self.problems.push(EpisodeError::BadMetadata {
+            file: self.file(),
+            detail,
+        });
+    }
+
+    /// Every mapped topic must be present with messages; a missing one names the present
+    /// topics of its type ("map it with …").
+    fn check_presence(&mut self) {
+        for (role, topic) in self.mapping.mapped_roles() {
+            if self.g.counts.get(topic).copied().unwrap_or(0) > 0 {
+                continue;
+            }
+            let mapped: BTreeSet<&str> = self
+                .mapping
+                .mapped_roles()
+                .iter()
+                .map(|(_, t)| *t)
+                .collect();
+            let candidates = self
+                .g
+                .candidates(role)
+                .into_iter()
+                .filter(|t| !mapped.contains(t.as_str()))
+                .collect();
+            self.problems.push(EpisodeError::MissingTopic {
+                file: self.file(),
+                topic: topic.to_string(),
+                available: self.g.topics(),
+                role: self.setup.mapping.map(|_| role.key()),
+                candidates,
+            });
+        }
+    }
+
+    /// The robot for names and FK: the recipe's, else the episode's attachment.
+    fn robot(&self) -> Option<Robot> {
+        if let Some(robot) = self.setup.robot {
+            return Some(robot.clone());
+        }
+        Robot::from_urdf_str(self.g.urdf.as_deref()?).ok()
+    }
+
+    /// The FK chain to the TCP, or why there is none.
+    fn chain(&self, robot: Option<&Robot>) -> Result<SerialChain, String> {
+        let robot = robot.ok_or_else(|| {
+            "no URDF: the recording has no `robot.urdf` attachment and none was given".to_string()
         })?;
-    let mut distortion = [0.0; 5];
-    for (d, v) in distortion.iter_mut().zip(&info.d) {
-        *d = *v;
+        let tip =
+            (self.mapping.joints.tip_link.as_deref()).unwrap_or_else(|| robot.default_tip_link());
+        robot.chain(tip).map_err(|e| e.to_string())
     }
-    let (fx, cx, fy, cy) = (info.k[0], info.k[2], info.k[4], info.k[5]);
-    if [fx, fy, cx, cy]
+
+    /// Selects the arm joints (and the finger width, when the gripper comes from the joints)
+    /// of every joint message by name.
+    fn select_joints(&mut self, arm: Option<&[String]>, fingers: &[String]) -> JointStreams {
+        let topic = self.mapping.topics.joint_states.clone();
+        let from_joints = self.mapping.topic(Role::Gripper).is_none();
+        let mut out = JointStreams {
+            arm: Vec::with_capacity(self.g.joints.len()),
+            fingers: Vec::new(),
+        };
+        let mut first_count = None;
+        for sample in std::mem::take(&mut self.g.joints) {
+            let t = sample.log_time_ns;
+            let Joints { names, positions } = &sample.value;
+            let arm_values = match select_arm(names, positions, arm, fingers) {
+                Ok(values) => values,
+                Err(detail) => {
+                    let problem = EpisodeError::BadMessage {
+                        file: self.file(),
+                        place: place(&topic, t),
+                        detail,
+                    };
+                    self.g.problem(&topic, "joint_names", problem);
+                    continue;
+                }
+            };
+            if arm_values.iter().any(|v| !v.is_finite()) {
+                let problem = EpisodeError::NonFinite {
+                    file: self.file(),
+                    place: place(&topic, t),
+                    field: "joint_states.position",
+                };
+                self.g.problem(&topic, "non_finite", problem);
+                continue;
+            }
+            let count = *first_count.get_or_insert(arm_values.len());
+            if arm_values.len() != count {
+                let problem = EpisodeError::BadMessage {
+                    file: self.file(),
+                    place: place(&topic, t),
+                    detail: format!(
+                        "{} joint positions, earlier messages had {count}",
+                        arm_values.len()
+                    ),
+                };
+                self.g.problem(&topic, "joint_count", problem);
+                continue;
+            }
+            if from_joints {
+                match finger_width(names, positions, fingers) {
+                    Some(width) if width.is_finite() => out.fingers.push(Sample {
+                        log_time_ns: t,
+                        stamp_ns: sample.stamp_ns,
+                        value: width,
+                    }),
+                    Some(_) => {
+                        let problem = EpisodeError::NonFinite {
+                            file: self.file(),
+                            place: place(&topic, t),
+                            field: "finger joint position",
+                        };
+                        self.g.problem(&topic, "finger_non_finite", problem);
+                    }
+                    None => {}
+                }
+            }
+            out.arm.push(Sample {
+                log_time_ns: t,
+                stamp_ns: sample.stamp_ns,
+                value: arm_values,
+            });
+        }
+        out
+    }
+
+    /// The base frame: the mapping's, else the URDF's root link when TF places the camera
+    /// below it, else `base` (gra-repro's legacy frame).
+    fn base_frame(&self, tree: &TfTree, robot: Option<&Robot>, camera_frame: &str) -> String {
+        if let Some(base) = &self.mapping.frames.base {
+            return base.clone();
+        }
+        if let Some(robot) = robot {
+            let root = &robot.links[robot.root_link].name;
+            if tree.pose(root, camera_frame).is_some() {
+                return root.clone();
+            }
+        }
+        BASE_FRAME.to_string()
+    }
+
+    /// The recorded camera: intrinsics from camera_info, `base_T_camera` composed from TF (or
+    /// the calibration attachment), compared with the recipe's camera.
+    #[allow(non_snake_case)]
+    fn camera(&mut self, robot: Option<&Robot>) -> Option<Camera> {
+        let info_topic = self.mapping.topics.camera_info.clone();
+        let info = self.g.camera_info.clone()?;
+        let camera_frame = (self.mapping.frames.camera.clone())
+            .or_else(|| self.g.image_frame_id.clone().filter(|f| !f.is_empty()))
+            .unwrap_or_else(|| info.header.frame_id.clone());
+        let mut tree = TfTree::default();
+        for transforms in &self.g.transforms {
+            tree.extend(transforms);
+        }
+        let base = self.base_frame(&tree, robot, &camera_frame);
+        let from_file = (self.g.calibration.as_ref())
+            .and_then(|c| c.camera.iter().find(|c| c.name == self.options.camera))
+            .and_then(|c| c.to_camera())
+            .map(|c| c.base_T_camera);
+        let Some(base_T_camera) = tree.pose(&base, &camera_frame).or(from_file) else {
+            let above = tree.ancestors(&camera_frame);
+            self.bad_metadata(format!(
+                "no extrinsics for the camera: no TF chain {base} → {camera_frame} on [{}] \
+                 ({}), and no `{CALIBRATION_ATTACHMENT}` entry\n\nhint: record the camera \
+                 mount on `/tf_static` (e.g. fr3_link0 → camera_link → \
+                 camera_color_optical_frame), or set `[frames] base` and `[frames] camera` in \
+                 the mapping to the recorded frame names",
+                self.mapping.topics.tf.join(", "),
+                if above.is_empty() {
+                    format!("no transform has child `{camera_frame}`")
+                } else {
+                    format!("`{camera_frame}` hangs below {}", above.join(" → "))
+                }
+            ));
+            return None;
+        };
+        let mut distortion = [0.0; 5];
+        for (d, v) in distortion.iter_mut().zip(&info.d) {
+            *d = *v;
+        }
+        let (fx, cx, fy, cy) = (info.k[0], info.k[2], info.k[4], info.k[5]);
+        if [fx, fy, cx, cy]
+            .iter()
+            .chain(&distortion)
+            .any(|v| !v.is_finite())
+            || fx <= 0.0
+            || fy <= 0.0
+            || info.width == 0
+            || info.height == 0
+        {
+            self.bad_metadata(format!(
+                "`{info_topic}`: intrinsics not finite and positive"
+            ));
+            return None;
+        }
+        let camera = Camera {
+            width: info.width,
+            height: info.height,
+            fx,
+            fy,
+            cx,
+            cy,
+            distortion,
+            base_T_camera,
+        };
+        if let Some(recipe) = self.setup.camera {
+            for mismatch in compare_cameras(&camera, recipe, &self.mapping.tolerance) {
+                self.bad_metadata(format!(
+                    "calibration: {mismatch} (`{info_topic}` and TF {base} → \
+                     {camera_frame})\n\nhint: the recipe's camera file must be this rig's \
+                     calibration: give the right one, or widen the mapping's [tolerance]"
+                ));
+            }
+        }
+        Some(camera)
+    }
+
+    /// Task, instruction, id and success: the `episode` metadata record, else the instruction
+    /// topic and the mapping's fallbacks, the id from the file or folder name.
+    fn meta(&mut self) -> Option<EpisodeMeta> {
+        let metadata = self.g.metadata.clone().unwrap_or_default();
+        let fallback = &self.mapping.episode;
+        let task = match metadata.get("task").or(fallback.task.as_ref()) {
+            Some(task) => task.clone(),
+            None => {
+                self.derived.push("task (none)".into());
+                String::new()
+            }
+        };
+        let instruction = (self.g.instruction.clone())
+            .or_else(|| metadata.get("instruction").cloned())
+            .or_else(|| fallback.instruction.clone());
+        let Some(instruction) = instruction else {
+            self.bad_metadata(format!(
+                "no instruction: no `/instruction` message, no `{METADATA_NAME}` metadata \
+                 record with one, and none in the mapping\n\nhint: set `instruction = \"…\"` \
+                 in the mapping's [episode], the node's `instruction` or `episode check \
+                 --instruction`"
+            ));
+            return None;
+        };
+        let episode_id = match metadata.get("episode_id") {
+            Some(id) => id.clone(),
+            None => {
+                self.derived.push("episode_id".into());
+                self.label
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+            }
+        };
+        let success = match metadata.get("success").map(String::as_str) {
+            Some("true") => true,
+            Some("false") => false,
+            Some(other) => {
+                self.bad_metadata(format!(
+                    "metadata `success` is `{other}`, expected true or false"
+                ));
+                return None;
+            }
+            None => {
+                self.derived.push("success".into());
+                fallback.success
+            }
+        };
+        Some(EpisodeMeta {
+            task,
+            instruction,
+            episode_id,
+            success,
+        })
+    }
+
+    /// Sorts each stream by log time and checks its clock.
+    fn sort_streams(&mut self, joints: &mut JointStreams) {
+        let label = self.file();
+        let t = self.mapping.topics.clone();
+        let mut checks = Vec::new();
+        checks.push(sort_and_check(&mut self.g.images, &label, &t.image));
+        checks.push(sort_and_check(&mut joints.arm, &label, &t.joint_states));
+        joints.fingers.sort_by_key(|s| s.log_time_ns);
+        if let Some(topic) = &t.ee_pose {
+            checks.push(sort_and_check(&mut self.g.poses, &label, topic));
+        }
+        if let Some(topic) = &t.gripper {
+            checks.push(sort_and_check(&mut self.g.gripper, &label, topic));
+        }
+        if let Some(topic) = &t.action {
+            checks.push(sort_and_check(&mut self.g.actions, &label, topic));
+        }
+        self.problems
+            .extend(checks.into_iter().filter_map(Result::err));
+    }
+
+    /// The control clock: from the first to the last command when actions are recorded, else
+    /// over the span where every resampled stream has samples.
+    fn clock(&mut self, joints: &JointStreams) -> Option<(u64, Vec<u64>)> {
+        let period_ns = 1e9 / self.options.control_hz;
+        let (t0, t_end) = if self.mapping.topic(Role::Action).is_some() {
+            (
+                self.g.actions.first()?.log_time_ns,
+                self.g.actions.last()?.log_time_ns,
+            )
+        } else {
+            let mut spans = vec![span(&self.g.images)?, span(&joints.arm)?];
+            if self.mapping.topic(Role::EePose).is_some() {
+                spans.push(span(&self.g.poses)?);
+            }
+            if self.mapping.topic(Role::Gripper).is_some() {
+                spans.push(span(&self.g.gripper)?);
+            } else {
+                spans.push(span(&joints.fingers)?);
+            }
+            let start = spans.iter().map(|s| s.0).max()?;
+            let end = spans.iter().map(|s| s.1).min()?;
+            if end < start {
+                self.bad_metadata(format!(
+                    "the streams do not overlap in time (images {}–{} ns, joints {}–{} ns): \
+                     no control step has every stream",
+                    spans[0].0, spans[0].1, spans[1].0, spans[1].1
+                ));
+                return None;
+            }
+            (start, end)
+        };
+        let ticks = ((t_end - t0) as f64 / period_ns + 0.5).floor() as usize + 1;
+        let grid = (0..ticks)
+            .map(|k| t0 + (k as f64 * period_ns).round() as u64)
+            .collect();
+        Some((t0, grid))
+    }
+
+    fn run(mut self) -> Result<(Episode, ReadReport), EpisodeError> {
+        self.check_presence();
+        let robot = self.robot();
+        let chain = self.chain(robot.as_ref());
+        let arm_names: Option<Vec<String>> = (self.mapping.joints.arm.clone())
+            .or_else(|| chain.as_ref().ok().map(|c| c.variable_names.clone()));
+        let fingers = if self.mapping.joints.fingers.is_empty() {
+            self.g
+                .joints
+                .first()
+                .map(|s| franka_fingers(&s.value.names))
+                .unwrap_or_default()
+        } else {
+            self.mapping.joints.fingers.clone()
+        };
+        let mut joints = self.select_joints(arm_names.as_deref(), &fingers);
+        let needs_fk = self.mapping.topic(Role::EePose).is_none();
+        let fk = if needs_fk {
+            self.derived.push("ee_pose".into());
+            match &chain {
+                Ok(chain) if arm_names.as_ref().is_none_or(|a| a.len() == chain.dof()) => {
+                    Some(chain.clone())
+                }
+                Ok(chain) => {
+                    self.bad_metadata(format!(
+                        "`[joints] arm` names {} joints, the URDF chain to `{}` has {} ({})",
+                        arm_names.as_ref().map_or(0, Vec::len),
+                        chain.tip_link,
+                        chain.dof(),
+                        chain.variable_names.join(", ")
+                    ));
+                    None
+                }
+                Err(why) => {
+                    self.bad_metadata(format!(
+                        "no `ee_pose` topic is mapped and FK cannot replace it: {why}\n\nhint: \
+                         give the URDF of the robot (input `robot`, `episode check --robot`), \
+                         or map `ee_pose` to a `geometry_msgs/msg/PoseStamped` topic"
+                    ));
+                    None
+                }
+            }
+        } else {
+            None
+        };
+        if self.mapping.topic(Role::Gripper).is_none() {
+            self.derived.push("gripper".into());
+            if joints.fingers.is_empty() && !joints.arm.is_empty() {
+                self.bad_metadata(format!(
+                    "no gripper width: no `gripper` topic is mapped and the joint states carry \
+                     no finger joints{}\n\nhint: map `gripper` to a `std_msgs/msg/Float64` or \
+                     finger `sensor_msgs/msg/JointState` topic, or name the finger joints in \
+                     `[joints] fingers`",
+                    if fingers.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" ({})", fingers.join(", "))
+                    }
+                ));
+            }
+        }
+        if self.mapping.topic(Role::Action).is_none() {
+            self.derived.push("action".into());
+        }
+        let camera = self.camera(robot.as_ref());
+        let meta = self.meta();
+        self.sort_streams(&mut joints);
+        let mut problems = std::mem::take(&mut self.g.problems);
+        problems.append(&mut self.problems);
+        let streams_empty = self.g.images.is_empty()
+            || joints.arm.is_empty()
+            || (self.mapping.topic(Role::Action).is_some() && self.g.actions.is_empty());
+        if let (Some(camera), false) = (camera, streams_empty) {
+            // Gaps and bad frames are looked for even when other problems were found, so the
+            // report is whole.
+            let built = self.steps(&joints, fk.as_ref(), &camera, &mut problems);
+            if let (Some((steps, report)), Some(meta), true) = (built, meta, problems.is_empty()) {
+                let episode = Episode {
+                    meta,
+                    camera,
+                    urdf: self.g.urdf.take(),
+                    control_hz: self.options.control_hz,
+                    steps,
+                };
+                return Ok((episode, report));
+            }
+        }
+        Err(self.fail(problems))
+    }
+
+    fn fail(&self, problems: Vec<EpisodeError>) -> EpisodeError {
+        EpisodeError::from_problems(self.label, problems).unwrap_or_else(|| {
+            EpisodeError::BadMetadata {
+                file: self.file(),
+                detail: "the recording could not be assembled".into(),
+            }
+        })
+    }
+
+    /// Resamples every stream onto the control clock, decodes the frames the kept ticks show
+    /// and builds the steps, deriving what the recording lacks. Gaps (under `on_gap = fail`)
+    /// and bad frames are added to `problems`.
+    fn steps(
+        &mut self,
+        joints: &JointStreams,
+        fk: Option<&SerialChain>,
+        camera: &Camera,
+        problems: &mut Vec<EpisodeError>,
+    ) -> Option<(Vec<EpisodeStep>, ReadReport)> {
+        let (t0, grid) = match self.clock(joints) {
+            Some(clock) => clock,
+            None => {
+                problems.append(&mut self.problems);
+                return None;
+            }
+        };
+        let ticks = grid.len();
+        let rule = self.options.resample;
+        let mut report = ReadReport {
+            ticks,
+            ..Default::default()
+        };
+        let picks = self.resample_streams(joints, &grid, &mut report);
+        if self.options.on_gap == GapPolicy::Fail {
+            // A missing topic is one problem already, not a gap as well.
+            let missing: BTreeSet<String> = (problems.iter())
+                .filter_map(|p| match p {
+                    EpisodeError::MissingTopic { topic, .. }
+                    | EpisodeError::WrongSchema { topic, .. } => Some(topic.clone()),
+                    _ => None,
+                })
+                .collect();
+            for run in report.gaps.iter().filter(|r| !missing.contains(&r.topic)) {
+                problems.push(gap_error(run, &grid, t0, rule, self.label));
+            }
+        }
+        let kept: Vec<usize> = (0..ticks).filter(|&k| picks.complete(k)).collect();
+        let kept_set: BTreeSet<usize> = kept.iter().copied().collect();
+        report.dropped_steps = (0..ticks).filter(|k| !kept_set.contains(k)).collect();
+        let image_topic = self.mapping.topics.image.clone();
+        let mut frames = match decode_frames(
+            &self.g,
+            &kept,
+            &picks.image,
+            camera,
+            &image_topic,
+            self.label,
+        ) {
+            Ok(frames) => frames,
+            Err(error) => {
+                problems.push(error);
+                return None;
+            }
+        };
+        if !problems.is_empty() {
+            return None;
+        }
+        let mut steps = Vec::with_capacity(kept.len());
+        for &k in &kept {
+            let (Some(ip), Some(jp), Some(gp)) = (picks.image[k], picks.joint[k], picks.gripper[k])
+            else {
+                continue;
+            };
+            let image = frames.take(ip.nearest())?;
+            let joint_positions_rad = joints_at(&joints.arm, jp);
+            let ee_pose = match (picks.pose[k], fk) {
+                (Some(pp), _) => pose_at(&self.g.poses, pp),
+                (None, Some(chain)) => chain.fk_unchecked(&joint_positions_rad),
+                (None, None) => return None,
+            };
+            let gripper_width_m = if self.mapping.topic(Role::Gripper).is_some() {
+                scalar_at(&self.g.gripper, gp)
+            } else {
+                scalar_at(&joints.fingers, gp)
+            };
+            let action = match picks.action[k] {
+                Some(ap) => self.g.actions[ap.nearest()].value,
+                None => [0.0; 7], // derived below, once every pose is known
+            };
+            steps.push(EpisodeStep {
+                time_ns: grid[k] - t0,
+                image,
+                joint_positions_rad,
+                ee_pose,
+                gripper_width_m,
+                action,
+            });
+        }
+        if self.mapping.topic(Role::Action).is_none() {
+            derive_actions(&mut steps, self.mapping.derive.gripper_open_above_m);
+        }
+        self.tally_topics(&mut report);
+        report.derived = std::mem::take(&mut self.derived);
+        Some((steps, report))
+    }
+
+    /// Resamples every stream onto the clock, recording each one's largest skew and its gaps.
+    fn resample_streams(
+        &self,
+        joints: &JointStreams,
+        grid: &[u64],
+        report: &mut ReadReport,
+    ) -> Picks {
+        let ticks = grid.len();
+        let rule = self.options.resample;
+        let mut resample = |topic: &str, stream_times: &[u64], interpolation: Interpolation| {
+            let picks: Vec<Option<Pick>> = grid
+                .iter()
+                .map(|&t| pick(stream_times, t, interpolation, rule.max_skew_ns))
+                .collect();
+            let skew = grid
+                .iter()
+                .zip(&picks)
+                .filter_map(|(&t, p)| p.map(|p| stream_times[p.nearest()].abs_diff(t)))
+                .max()
+                .unwrap_or(0);
+            report.max_skew_ns.insert(topic.to_string(), skew);
+            let holes: Vec<usize> = (0..ticks).filter(|&k| picks[k].is_none()).collect();
+            report.gaps.extend(gap_runs(topic, &holes));
+            picks
+        };
+        let t = &self.mapping.topics;
+        Picks {
+            image: resample(&t.image, &times(&self.g.images), Interpolation::Nearest),
+            joint: resample(&t.joint_states, &times(&joints.arm), rule.interpolation),
+            pose: match &t.ee_pose {
+                Some(topic) => resample(topic, &times(&self.g.poses), rule.interpolation),
+                None => vec![None; ticks],
+            },
+            pose_required: t.ee_pose.is_some(),
+            gripper: match &t.gripper {
+                Some(topic) => resample(topic, &times(&self.g.gripper), rule.interpolation),
+                None => resample(
+                    &format!("{} (fingers)", t.joint_states),
+                    &times(&joints.fingers),
+                    rule.interpolation,
+                ),
+            },
+            action: match &t.action {
+                Some(topic) => resample(topic, &times(&self.g.actions), Interpolation::Nearest),
+                None => vec![None; ticks],
+            },
+            action_required: t.action.is_some(),
+        }
+    }
+
+    /// Message counts of the mapped topics read, and the names of the other topics.
+    fn tally_topics(&self, report: &mut ReadReport) {
+        let used: BTreeSet<&str> = (self.mapping.mapped_roles().into_iter())
+            .map(|(_, topic)| topic)
+            .chain(self.mapping.topics.tf.iter().map(String::as_str))
+            .collect();
+        for (topic, count) in &self.g.counts {
+            if used.contains(topic.as_str()) {
+                report.messages.insert(topic.clone(), *count);
+            } else {
+                report.ignored_topics.push(topic.clone());
+            }
+        }
+    }
+}
+
+/// First and last log time of a stream.
+fn span<T>(samples: &[Sample<T>]) -> Option<(u64, u64)> {
+    Some((samples.first()?.log_time_ns, samples.last()?.log_time_ns))
+}
+
+/// The actions of a recording without an action topic: step t's command is the move from
+/// EE pose t to t+1 (`geometry::actions::delta_actions`, the paper's Δa in the base frame) with
+/// the gripper command 1 (open) when the width at t+1 is at least `open_above_m` (default: 90 %
+/// of the episode's largest width), else 0; the last step holds still with its own state.
+fn derive_actions(steps: &mut [EpisodeStep], open_above_m: Option<f64>) {
+    let Some(widest) = steps.iter().map(|s| s.gripper_width_m).reduce(f64::max) else {
+        return;
+    };
+    let threshold = open_above_m.unwrap_or(0.9 * widest);
+    let state: Vec<f64> = steps
         .iter()
-        .chain(&distortion)
-        .any(|v| !v.is_finite())
-        || fx <= 0.0
-        || fy <= 0.0
-    {
-        return Err(EpisodeError::BadMetadata {
-            file: file.to_path_buf(),
-            detail: format!(
-                "`{}`: intrinsics not finite and positive",
-                camera_info_topic(camera)
-            ),
-        });
-    }
-    Ok(Camera {
-        width: info.width,
-        height: info.height,
-        fx,
-        fy,
-        cx,
-        cy,
-        distortion,
-        base_T_camera,
-    })
-}
-
-fn meta_from(g: &Gathered, file: &Path) -> Result<EpisodeMeta, EpisodeError> {
-    let bad = |detail: String| EpisodeError::BadMetadata {
-        file: file.to_path_buf(),
-        detail,
-    };
-    let m = g.metadata.as_ref().ok_or_else(|| {
-        bad(format!(
-            "no `{METADATA_NAME}` metadata record (task, instruction, episode_id, success)"
-        ))
-    })?;
-    let field = |key: &str| {
-        m.get(key)
-            .cloned()
-            .ok_or_else(|| bad(format!("metadata `{METADATA_NAME}` lacks `{key}`")))
-    };
-    let success = match field("success")?.as_str() {
-        "true" => true,
-        "false" => false,
-        other => {
-            return Err(bad(format!(
-                "metadata `success` is `{other}`, expected true or false"
-            )));
-        }
-    };
-    Ok(EpisodeMeta {
-        task: field("task")?,
-        instruction: match &g.instruction {
-            Some(text) => text.clone(),
-            None => field("instruction")?,
-        },
-        episode_id: field("episode_id")?,
-        success,
-    })
-}
-
-fn times<T>(samples: &[Sample<T>]) -> Vec<u64> {
-    samples.iter().map(|s| s.log_time_ns).collect()
-}
-
-fn lerp(a: f64, b: f64, w: f64) -> f64 {
-    a + (b - a) * w
-}
-
-/// Checks that every layout topic is present, reads the camera and metadata, and sorts each
-/// stream (all joint messages must have one length).
-fn check_streams(
-    g: &mut Gathered,
-    file: &Path,
-    camera_name: &str,
-) -> Result<(Camera, EpisodeMeta), EpisodeError> {
-    let image = image_topic(camera_name);
-    // Presence first, in layout order, so the error names the first missing topic.
-    for (topic, _) in required_topics(camera_name) {
-        if g.counts.get(&topic).copied().unwrap_or(0) == 0 {
-            return Err(missing(file, &topic, g));
-        }
-    }
-    let camera = camera_from(g, file, camera_name)?;
-    let meta = meta_from(g, file)?;
-    sort_and_check(&mut g.images, file, &image)?;
-    sort_and_check(&mut g.joints, file, TOPIC_JOINT_STATES)?;
-    sort_and_check(&mut g.poses, file, TOPIC_EE_POSE)?;
-    sort_and_check(&mut g.gripper, file, TOPIC_GRIPPER_WIDTH)?;
-    sort_and_check(&mut g.actions, file, TOPIC_ACTION)?;
-    let joint_count = g.joints[0].value.len();
-    if let Some(s) = g.joints.iter().find(|s| s.value.len() != joint_count) {
-        return Err(EpisodeError::BadMessage {
-            file: file.to_path_buf(),
-            place: place(TOPIC_JOINT_STATES, s.log_time_ns),
-            detail: format!(
-                "{} joint positions, earlier messages had {joint_count}",
-                s.value.len()
-            ),
-        });
-    }
-    Ok((camera, meta))
-}
-
-/// The control clock: t_k = t_0 + round(k · 1e9 / hz), from the first to the last command;
-/// returns t_0 and the ticks.
-fn control_clock(actions: &[Sample<[f64; 7]>], control_hz: f64) -> (u64, Vec<u64>) {
-    let t0 = actions[0].log_time_ns;
-    let t_end = actions[actions.len() - 1].log_time_ns;
-    let period_ns = 1e9 / control_hz;
-    let ticks = ((t_end - t0) as f64 / period_ns + 0.5).floor() as usize + 1;
-    let grid = (0..ticks)
-        .map(|k| t0 + (k as f64 * period_ns).round() as u64)
+        .map(|s| f64::from(u8::from(s.gripper_width_m >= threshold)))
         .collect();
-    (t0, grid)
+    let poses: Vec<Isometry3<f64>> = steps.iter().map(|s| s.ee_pose).collect();
+    let deltas = crate::geometry::actions::delta_actions(&poses, &state);
+    let last = steps.len() - 1;
+    for (t, step) in steps.iter_mut().enumerate() {
+        step.action = match deltas.get(t) {
+            Some(delta) => *delta,
+            None => {
+                let mut hold = [0.0; 7];
+                hold[6] = state[last];
+                hold
+            }
+        };
+    }
 }
 
-/// Each stream's pick per control tick (`None`: a gap).
+/// Each stream's pick per control tick (`None`: a gap, or a derived stream).
 struct Picks {
     image: Vec<Option<Pick>>,
     joint: Vec<Option<Pick>>,
     pose: Vec<Option<Pick>>,
+    pose_required: bool,
     gripper: Vec<Option<Pick>>,
     action: Vec<Option<Pick>>,
+    action_required: bool,
 }
 
 impl Picks {
-    /// Whether every stream has a sample at tick `k`.
+    /// Whether every recorded stream has a sample at tick `k`.
     fn complete(&self, k: usize) -> bool {
         self.image[k].is_some()
             && self.joint[k].is_some()
-            && self.pose[k].is_some()
+            && (!self.pose_required || self.pose[k].is_some())
             && self.gripper[k].is_some()
-            && self.action[k].is_some()
-    }
-}
-
-/// Resamples every stream onto the clock, recording each one's largest skew and its gaps.
-fn resample_streams(
-    g: &Gathered,
-    grid: &[u64],
-    image: &str,
-    rule: ResampleRule,
-    report: &mut ReadReport,
-) -> Picks {
-    let ticks = grid.len();
-    let mut resample = |topic: &str, stream_times: &[u64], interpolation: Interpolation| {
-        let picks: Vec<Option<Pick>> = grid
-            .iter()
-            .map(|&t| pick(stream_times, t, interpolation, rule.max_skew_ns))
-            .collect();
-        let skew = grid
-            .iter()
-            .zip(&picks)
-            .filter_map(|(&t, p)| p.map(|p| stream_times[p.nearest()].abs_diff(t)))
-            .max()
-            .unwrap_or(0);
-        report.max_skew_ns.insert(topic.to_string(), skew);
-        let holes: Vec<usize> = (0..ticks).filter(|&k| picks[k].is_none()).collect();
-        report.gaps.extend(gap_runs(topic, &holes));
-        picks
-    };
-    Picks {
-        image: resample(image, &times(&g.images), Interpolation::Nearest),
-        joint: resample(TOPIC_JOINT_STATES, &times(&g.joints), rule.interpolation),
-        pose: resample(TOPIC_EE_POSE, &times(&g.poses), rule.interpolation),
-        gripper: resample(TOPIC_GRIPPER_WIDTH, &times(&g.gripper), rule.interpolation),
-        action: resample(TOPIC_ACTION, &times(&g.actions), Interpolation::Nearest),
+            && (!self.action_required || self.action[k].is_some())
     }
 }
 
@@ -587,9 +924,9 @@ impl FrameCache {
 }
 
 /// The frames the kept ticks show, each decoded once (in parallel: the reader's dominant
-/// cost) and checked against the camera's size.
+/// cost) and checked against the camera's size. The first bad frame is the error.
 fn decode_frames(
-    g: &Gathered,
+    g: &Recording,
     kept: &[usize],
     image_picks: &[Option<Pick>],
     camera: &Camera,
@@ -604,21 +941,28 @@ fn decode_frames(
     let decoded: Vec<Result<RgbImage, EpisodeError>> = needed
         .par_iter()
         .map(|&i| {
-            let frame =
-                decode_frame(&g.images[i].value).map_err(|detail| EpisodeError::BadMessage {
-                    file: file.to_path_buf(),
-                    place: place(image, g.images[i].log_time_ns),
-                    detail,
-                })?;
+            let sample = &g.images[i];
+            let bad = |detail| EpisodeError::BadMessage {
+                file: file.to_path_buf(),
+                place: place(image, sample.log_time_ns),
+                detail,
+            };
+            let frame = match &sample.value {
+                Frame::Encoded(bytes) => decode_frame(bytes),
+                Frame::Raw {
+                    width,
+                    height,
+                    encoding,
+                    step,
+                    data,
+                } => decode_raw_frame(*width, *height, encoding, *step, data),
+            }
+            .map_err(bad)?;
             if (frame.width, frame.height) != (camera.width, camera.height) {
-                return Err(EpisodeError::BadMessage {
-                    file: file.to_path_buf(),
-                    place: place(image, g.images[i].log_time_ns),
-                    detail: format!(
-                        "frame is {}×{}, camera_info says {}×{}",
-                        frame.width, frame.height, camera.width, camera.height
-                    ),
-                });
+                return Err(bad(format!(
+                    "frame is {}×{}, camera_info says {}×{}",
+                    frame.width, frame.height, camera.width, camera.height
+                )));
             }
             Ok(frame)
         })
@@ -667,11 +1011,11 @@ fn pose_at(poses: &[Sample<Isometry3<f64>>], pick: Pick) -> Isometry3<f64> {
     }
 }
 
-/// Gripper width at a pick: the sample, or the linear blend of two.
-fn gripper_at(gripper: &[Sample<f64>], pick: Pick) -> f64 {
+/// A scalar stream (gripper width) at a pick: the sample, or the linear blend of two.
+fn scalar_at(samples: &[Sample<f64>], pick: Pick) -> f64 {
     match pick {
-        Pick::At(i) => gripper[i].value,
-        Pick::Between(i, w) => lerp(gripper[i].value, gripper[i + 1].value, w),
+        Pick::At(i) => samples[i].value,
+        Pick::Between(i, w) => lerp(samples[i].value, samples[i + 1].value, w),
     }
 }
 
@@ -685,82 +1029,6 @@ fn gap_error(run: &GapRun, grid: &[u64], t0: u64, rule: ResampleRule, file: &Pat
         missing_steps: run.last_step - run.first_step + 1,
         max_skew_ns: rule.max_skew_ns,
     }
-}
-
-/// Message counts of the layout topics read, and the names of the other topics.
-fn tally_topics(counts: &BTreeMap<String, usize>, camera_name: &str, report: &mut ReadReport) {
-    for (topic, count) in counts {
-        let used = required_topics(camera_name).iter().any(|(t, _)| t == topic);
-        if used {
-            report.messages.insert(topic.clone(), *count);
-        } else {
-            report.ignored_topics.push(topic.clone());
-        }
-    }
-}
-
-fn assemble(
-    mut g: Gathered,
-    file: &Path,
-    options: &ReadOptions,
-) -> Result<(Episode, ReadReport), EpisodeError> {
-    let camera_name = options.camera.as_str();
-    let image = image_topic(camera_name);
-    let (camera, meta) = check_streams(&mut g, file, camera_name)?;
-    let (t0, grid) = control_clock(&g.actions, options.control_hz);
-    let ticks = grid.len();
-    let rule = options.resample;
-    let mut report = ReadReport {
-        ticks,
-        ..Default::default()
-    };
-    let picks = resample_streams(&g, &grid, &image, rule, &mut report);
-    if let (GapPolicy::Fail, Some(run)) = (options.on_gap, report.gaps.first()) {
-        return Err(gap_error(run, &grid, t0, rule, file));
-    }
-    let kept: Vec<usize> = (0..ticks).filter(|&k| picks.complete(k)).collect();
-    let kept_set: BTreeSet<usize> = kept.iter().copied().collect();
-    report.dropped_steps = (0..ticks).filter(|k| !kept_set.contains(k)).collect();
-    let mut frames = decode_frames(&g, &kept, &picks.image, &camera, &image, file)?;
-
-    let mut steps = Vec::with_capacity(kept.len());
-    for &k in &kept {
-        // Every pick below is Some: `kept` holds only ticks where all streams have one.
-        let (Some(ip), Some(jp), Some(pp), Some(gp), Some(ap)) = (
-            picks.image[k],
-            picks.joint[k],
-            picks.pose[k],
-            picks.gripper[k],
-            picks.action[k],
-        ) else {
-            continue;
-        };
-        let image = frames
-            .take(ip.nearest())
-            .ok_or_else(|| EpisodeError::BadMessage {
-                file: file.to_path_buf(),
-                place: place(&image, grid[k]),
-                detail: "frame was not decoded".into(),
-            })?;
-        steps.push(EpisodeStep {
-            time_ns: grid[k] - t0,
-            image,
-            joint_positions_rad: joints_at(&g.joints, jp),
-            ee_pose: pose_at(&g.poses, pp),
-            gripper_width_m: gripper_at(&g.gripper, gp),
-            action: g.actions[ap.nearest()].value,
-        });
-    }
-
-    tally_topics(&g.counts, camera_name, &mut report);
-    let episode = Episode {
-        meta,
-        camera,
-        urdf: g.urdf,
-        control_hz: options.control_hz,
-        steps,
-    };
-    Ok((episode, report))
 }
 
 #[cfg(test)]

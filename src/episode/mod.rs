@@ -3,6 +3,7 @@
 
 pub mod action_chunks;
 pub mod action_normalization;
+pub mod calibration_check;
 pub mod calibration_file;
 pub mod cdr;
 pub mod dataset_split;
@@ -11,27 +12,37 @@ pub mod error;
 pub mod frame_codec;
 pub mod frame_resize;
 pub mod hamer_import;
+pub mod joint_selection;
 pub mod layout;
+pub mod mapping;
 pub mod mcap_info;
 pub mod mcap_reader;
 pub mod mcap_scan;
 pub mod mcap_writer;
 pub mod proprio;
 pub mod real_dataset;
+pub mod recording;
 pub mod resample;
 pub mod ros2_messages;
+pub mod rosbag2_folder;
 pub mod syn_dataset;
 pub mod synthetic;
+pub mod tf_tree;
 pub mod training_dataset;
 
 pub use action_chunks::{ChunkParams, TailRule, episode_delta_actions};
 pub use action_normalization::{ActionStats, GripperMode, NormalizationParams};
 pub use dataset_split::{EpisodeSplit, split_episodes};
-pub use episode_check::{CheckReport, Problem, check_episode, check_episode_bytes};
+pub use episode_check::{
+    CheckReport, Problem, check_episode, check_episode_bytes, check_recording,
+};
 pub use error::{EpisodeError, LogPlace};
 pub use hamer_import::{HamerImportParams, ImportedHandVideo, import_hamer_dir};
+pub use mapping::EpisodeMapping;
 pub use mcap_info::{McapInfo, mcap_info, mcap_info_bytes};
-pub use mcap_reader::{GapPolicy, ReadOptions, ReadReport, read_episode, read_episode_bytes};
+pub use mcap_reader::{
+    GapPolicy, ReadOptions, ReadReport, ReadSetup, read_episode, read_episode_bytes, read_recording,
+};
 pub use mcap_writer::{
     ChunkCompression, EpisodeWriter, PngEffort, WriterOptions, episode_to_mcap_bytes, write_episode,
 };

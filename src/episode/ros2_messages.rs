@@ -28,6 +28,7 @@ fn schema_text(top: &str, dependencies: &[(&str, &str)]) -> String {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Ros2Type {
     CompressedImage,
+    Image,
     CameraInfo,
     JointState,
     PoseStamped,
@@ -42,6 +43,7 @@ impl Ros2Type {
     pub fn schema_name(self) -> &'static str {
         match self {
             Ros2Type::CompressedImage => "sensor_msgs/msg/CompressedImage",
+            Ros2Type::Image => "sensor_msgs/msg/Image",
             Ros2Type::CameraInfo => "sensor_msgs/msg/CameraInfo",
             Ros2Type::JointState => "sensor_msgs/msg/JointState",
             Ros2Type::PoseStamped => "geometry_msgs/msg/PoseStamped",
@@ -59,6 +61,11 @@ impl Ros2Type {
         match self {
             Ros2Type::CompressedImage => schema_text(
                 "std_msgs/Header header\nstring format\nuint8[] data\n",
+                &[header, time],
+            ),
+            Ros2Type::Image => schema_text(
+                "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\n\
+                 uint8 is_bigendian\nuint32 step\nuint8[] data\n",
                 &[header, time],
             ),
             Ros2Type::CameraInfo => schema_text(
@@ -177,6 +184,45 @@ impl<'a> CompressedImage<'a> {
         Ok(Self {
             header: Header::decode(&mut r)?,
             format: r.string("format")?,
+            data: r.bytes("data")?,
+        })
+    }
+}
+
+/// `sensor_msgs/Image`: raw pixels, `step` bytes per row, `encoding` e.g. `rgb8`, `bgr8`,
+/// `mono8` (the reader converts those three to RGB8 and refuses others by name).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image<'a> {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub encoding: String,
+    pub is_bigendian: u8,
+    pub step: u32,
+    pub data: &'a [u8],
+}
+
+impl<'a> Image<'a> {
+    pub fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        self.header.encode(&mut w);
+        w.u32(self.height);
+        w.u32(self.width);
+        w.string(&self.encoding);
+        w.u8(self.is_bigendian);
+        w.u32(self.step);
+        w.bytes(self.data);
+        w.finish()
+    }
+    pub fn decode(bytes: &'a [u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(bytes)?;
+        Ok(Self {
+            header: Header::decode(&mut r)?,
+            height: r.u32("height")?,
+            width: r.u32("width")?,
+            encoding: r.string("encoding")?,
+            is_bigendian: r.u8("is_bigendian")?,
+            step: r.u32("step")?,
             data: r.bytes("data")?,
         })
     }

@@ -40,6 +40,9 @@ pub struct JobSpec {
     /// Threads the op may use (the job's `cpus`).
     pub threads: usize,
     pub inputs: BTreeMap<String, JobInput>,
+    /// The user's files behind inputs fed by `source` nodes (for messages only).
+    #[serde(default)]
+    pub input_sources: BTreeMap<String, std::path::PathBuf>,
 }
 
 /// Where a job's input comes from.
@@ -69,6 +72,7 @@ impl JobSpec {
             determinism: node.determinism,
             threads: node.resources.cpus.max(1) as usize,
             inputs,
+            input_sources: node.input_sources.clone(),
         }
     }
 }
@@ -125,7 +129,7 @@ pub fn run_job(store: &Store, registry: &Registry, name: &str) -> Result<Digest,
         ));
     }
     let inputs = resolve_inputs(store, &spec)?;
-    let node = GraphNode::standalone(
+    let mut node = GraphNode::standalone(
         op,
         spec.params.clone(),
         spec.params_canonical.clone(),
@@ -135,6 +139,7 @@ pub fn run_job(store: &Store, registry: &Registry, name: &str) -> Result<Digest,
         spec.determinism,
         spec.label.clone(),
     );
+    node.input_sources = spec.input_sources.clone();
     let key = node_key(&node, &inputs);
     let display = Display::new(ProgressMode::Quiet);
     let options = ExecuteOptions {

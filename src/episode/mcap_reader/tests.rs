@@ -4,6 +4,7 @@ use super::*;
 use crate::episode::mcap_writer::{
     ChunkCompression, EpisodeWriter, WriterOptions, default_joint_names, episode_to_mcap_bytes,
 };
+use crate::episode::ros2_messages::*;
 use crate::episode::synthetic::{SyntheticSpec, synthetic_ee_pose, synthetic_episode};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -295,17 +296,21 @@ fn extra_topics_are_ignored_and_a_second_camera_is_chosen_by_name() {
     )
     .unwrap();
     assert_eq!(wrist.steps[3].image.get(0, 0), [3, 255, 0]);
-    match read(
+    let error = read(
         &bytes,
         &ReadOptions {
             camera: "left".into(),
             ..Default::default()
         },
-    ) {
-        Err(EpisodeError::MissingTopic {
+    )
+    .unwrap_err();
+    // Both topics of the camera are missing: one report lists the two.
+    assert_eq!(error.problems().len(), 2, "{error}");
+    match error.problems()[0] {
+        EpisodeError::MissingTopic {
             topic, available, ..
-        }) => {
-            assert_eq!(topic, image_topic("left"));
+        } => {
+            assert_eq!(*topic, image_topic("left"));
             assert!(available.contains(&image_topic("wrist")));
         }
         other => panic!("expected a missing topic, got {other:?}"),

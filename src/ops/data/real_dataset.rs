@@ -1,19 +1,27 @@
-//! `data.real_dataset`: teleop episodes (an episode tree) and the calibrated camera → the
-//! binary training dataset (frames, instruction ids, normalized chunks of L actions, future
-//! waypoints y^r, current EE pixel; `docs/formats.md` §3) and the normalization statistics
-//! (§2) used to un-normalize. `n_real` takes the first N episodes, so N_real = 25 and 100 come
-//! from the same teleop node.
+//! `data.real_dataset`: episodes (an episode tree: gra-repro's teleop episodes, or a user's
+//! recordings — MCAP files and rosbag2 folders — from a `source` node) and the calibrated
+//! camera → the binary training dataset (frames, instruction ids, normalized chunks of L
+//! actions, future waypoints y^r, current EE pixel; `docs/formats.md` §3) and the
+//! normalization statistics (§2) used to un-normalize. `n_real` takes the first N episodes,
+//! so N_real = 25 and 100 come from the same teleop node. Optional inputs: `mapping` (a
+//! reader mapping file, `mappings/*.toml`: which topic plays which role) and `robot` (the
+//! URDF for joint names and FK, default each episode's attachment). Every recording is
+//! validated as `gra-repro episode check` validates it, and all problems of all recordings
+//! are one error naming the user's files.
 
-use crate::artifact_formats::episode_tree::read_episode_tree;
-use crate::artifact_formats::sources::camera_from_bytes;
+use crate::artifact_formats::FormatError;
+use crate::artifact_formats::episode_tree::read_recordings;
+use crate::artifact_formats::sources::{camera_from_bytes, robot_from_bytes};
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
 use crate::episode::{
-    ChunkParams, NormalizationParams, ReadOptions, RealDatasetParams, build_real_dataset,
+    ChunkParams, EpisodeMapping, NormalizationParams, ReadOptions, ReadSetup, RealDatasetParams,
+    build_real_dataset,
 };
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
+use std::path::Path;
 
 #[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -43,6 +51,14 @@ pub struct Params {
     /// How the MCAP files are read (camera topic, control rate, resampling, gaps).
     #[serde(default)]
     pub read: ReadOptions,
+    /// The task of recordings without an `episode` metadata record (overrides the mapping's
+    /// `[episode] task`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub task: Option<String>,
+    /// The instruction of recordings without an `/instruction` topic or metadata record
+    /// (overrides the mapping's `[episode] instruction`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instruction: Option<String>,
 }
 
 fn default_side() -> u32 {
@@ -57,12 +73,43 @@ fn default_true() -> bool {
 
 pub struct RealDataset;
 
+/// The mapping of input `mapping` when a `source` node feeds it from a file, parsed at plan
+/// time so a bad mapping fails `plan` at the node.
+fn check_source_mapping(inputs: &BTreeMap<String, Producer<'_>>) -> Result<(), ParamsError> {
+    let Some(producer) = inputs.get("mapping") else {
+        return Ok(());
+    };
+    if producer.op != "source" || producer.local["kind"] != "file" {
+        return Ok(());
+    }
+    let Some(path) = producer.local["path"].as_str() else {
+        return Ok(());
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| ParamsError {
+        path: Vec::new(),
+        message: format!("input `mapping` (`{path}`): {e}"),
+        hint: None,
+    })?;
+    EpisodeMapping::from_toml(&text, Path::new(path))
+        .map(|_| ())
+        .map_err(|e| {
+            let (message, hint) = match e.split_once("\n\nhint: ") {
+                Some((m, h)) => (m.to_string(), Some(h.to_string())),
+                None => (e, None),
+            };
+            ParamsError {
+                path: Vec::new(),
+                message: format!("input `mapping`: {message}"),
+                hint,
+            }
+        })
+}
+
 impl TypedOp for RealDataset {
     type Params = Params;
     const NAME: &'static str = "data.real_dataset";
     const VERSION: u32 = 1;
-    const SUMMARY: &'static str =
-        "teleop episodes + camera → training dataset and action statistics (`dataset`, `stats`)";
+    const SUMMARY: &'static str = "episodes + camera (+ mapping, robot) → training dataset and action statistics (`dataset`, `stats`)";
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
@@ -70,6 +117,7 @@ impl TypedOp for RealDataset {
 
     fn signature(_params: &Params) -> Signature {
         Signature::new(&["episodes", "camera"], &["dataset", "stats"])
+            .with_optional(&["mapping", "robot"])
     }
 
     const CHECKS_INPUTS: bool = true;
@@ -78,7 +126,11 @@ impl TypedOp for RealDataset {
         params: &Params,
         inputs: &BTreeMap<String, Producer<'_>>,
     ) -> Result<(), ParamsError> {
-        crate::ops::plan_checks::at_most_recorded(params.n_real, "n_real", "episodes", inputs)
+        crate::ops::plan_checks::at_most_recorded(params.n_real, "n_real", "episodes", inputs)?;
+        if let Some(robot) = crate::ops::plan_checks::source_robot("robot", inputs) {
+            robot?;
+        }
+        check_source_mapping(inputs)
     }
 
     fn check(params: &Params, _context: &PrepareContext) -> Result<serde_json::Value, ParamsError> {
@@ -97,12 +149,39 @@ impl TypedOp for RealDataset {
 
     fn run(params: &Params, context: &mut RunContext<'_>) -> Result<(), OpError> {
         let camera = camera_from_bytes(&context.input_bytes("camera")?, "camera")?;
+        let mut mapping = match context.has_input("mapping") {
+            true => {
+                let name = context
+                    .input_source_path("mapping")
+                    .map_or("mapping".to_string(), |p| p.display().to_string());
+                let text = String::from_utf8(context.input_bytes("mapping")?)
+                    .map_err(|_| OpError::new(format!("`{name}`: is not UTF-8 text")))?;
+                Some(EpisodeMapping::from_toml(&text, Path::new(&name)).map_err(OpError::new)?)
+            }
+            false => None,
+        };
+        if let Some(mapping) = &mut mapping {
+            if params.task.is_some() {
+                mapping.episode.task = params.task.clone();
+            }
+            if params.instruction.is_some() {
+                mapping.episode.instruction = params.instruction.clone();
+            }
+        }
+        let robot = match context.has_input("robot") {
+            true => Some(robot_from_bytes(&context.input_bytes("robot")?, "robot")?.1),
+            false => None,
+        };
         let dir = context.work_dir().join("episodes");
         context.materialize_input("episodes", &dir)?;
-        let episodes = read_episode_tree(&dir, &params.read, params.n_real).map_err(|e| {
-            OpError::new(e.within(&dir, "episodes").to_string())
-                .with_hint("record more episodes in the teleop node, or lower `n_real`")
-        })?;
+        let setup = ReadSetup {
+            mapping: mapping.as_ref(),
+            robot: robot.as_ref(),
+            camera: Some(&camera),
+        };
+        let user_path = context.input_source_path("episodes").map(Path::to_path_buf);
+        let episodes = read_recordings(&dir, &params.read, &setup, params.n_real)
+            .map_err(|e| read_error(e, &dir, user_path.as_deref(), params))?;
         let dataset_params = RealDatasetParams {
             image_width: params.image_width,
             image_height: params.image_height,
@@ -125,5 +204,43 @@ impl TypedOp for RealDataset {
         context.put_output_bytes("dataset", &dataset.to_bytes())?;
         context.put_output_bytes("stats", stats.to_json().as_bytes())?;
         Ok(())
+    }
+}
+
+/// A read error naming the user's files (a `source` node's folder) or the input, with the
+/// hint that fits where the episodes come from.
+fn read_error(
+    error: FormatError,
+    dir: &Path,
+    user_path: Option<&Path>,
+    params: &Params,
+) -> OpError {
+    let too_few = error.detail.contains("were asked for");
+    match user_path {
+        Some(user) => {
+            let error = error.within(dir, &user.display().to_string());
+            let hint = if too_few {
+                "lower `n_real`, or add recordings to the folder".to_string()
+            } else {
+                format!(
+                    "check a recording alone with `gra-repro episode check <FILE>{}`, which \
+                     reports the same problems",
+                    if params.read.control_hz != 10.0 {
+                        format!(" --control-hz {}", params.read.control_hz)
+                    } else {
+                        String::new()
+                    }
+                ) + " --mapping <MAPPING> --robot <URDF> --camera <CAMERA>"
+            };
+            OpError::new(error.to_string()).with_hint(hint)
+        }
+        None => {
+            let error = OpError::new(error.within(dir, "episodes").to_string());
+            if too_few {
+                error.with_hint("record more episodes in the teleop node, or lower `n_real`")
+            } else {
+                error
+            }
+        }
     }
 }
