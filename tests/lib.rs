@@ -24,4 +24,5 @@ mod schema;
 mod show_gc;
 mod slurm;
 mod train_ops;
+mod user_bags;
 mod verify;

@@ -11,7 +11,7 @@ use gra_repro::store::{Digest, Store};
 use std::path::PathBuf;
 
 /// Source nodes of the shipped FR3 and D435 camera.
-fn sources() -> String {
+pub fn sources() -> String {
     let root = env!("CARGO_MANIFEST_DIR");
     format!(
         r#"[node.robot]

@@ -50,6 +50,25 @@ pub struct GraphNode {
     params_canonical: String,
 }
 
+/// `path` with `.` and `dir/..` steps removed (no file system access: links are not
+/// resolved), so messages show `/project/bags`, not `/project/recipes/../bags`.
+fn lexically_normal(path: &std::path::Path) -> std::path::PathBuf {
+    use std::path::Component;
+    let mut out = std::path::PathBuf::new();
+    for component in path.components() {
+        match component {
+            Component::CurDir => {}
+            Component::ParentDir
+                if matches!(out.components().next_back(), Some(Component::Normal(_))) =>
+            {
+                out.pop();
+            }
+            other => out.push(other.as_os_str()),
+        }
+    }
+    out
+}
+
 impl GraphNode {
     /// A node of `op` as `prepare` made it, with its inputs and its first label; the id is
     /// set when the graph inserts it.
@@ -349,7 +368,7 @@ impl<'a> GraphBuilder<'a> {
                 let path = node.local["path"]
                     .as_str()
                     .filter(|_| node.op == "source")?;
-                Some((input.clone(), std::path::PathBuf::from(path)))
+                Some((input.clone(), lexically_normal(std::path::Path::new(path))))
             })
             .collect()
     }

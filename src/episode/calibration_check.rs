@@ -16,15 +16,9 @@ pub fn compare_cameras(
     tolerance: &CalibrationTolerance,
 ) -> Vec<String> {
     let mut out = Vec::new();
+    // Each axis scales on its own: gra-repro renders square model inputs from 4:3 cameras.
     let sx = recipe.width as f64 / recorded.width as f64;
     let sy = recipe.height as f64 / recorded.height as f64;
-    if (sx - sy).abs() > 0.01 * sx.max(sy) {
-        out.push(format!(
-            "the recording is {}×{}, the recipe's camera {}×{}: not the same aspect ratio",
-            recorded.width, recorded.height, recipe.width, recipe.height
-        ));
-        return out;
-    }
     let scaled = [
         (
             "fx",
@@ -110,8 +104,10 @@ mod tests {
     fn a_scaled_copy_agrees_and_another_camera_does_not() {
         let d435 = camera(include_str!("../../cameras/d435_third_person.toml"));
         let sim = camera(include_str!("../../cameras/sim_overview.toml"));
-        let small = crate::world::render::camera_at_resolution(&d435, 64, 48);
-        assert!(compare_cameras(&small, &d435, &CalibrationTolerance::default()).is_empty());
+        for (width, height) in [(64, 48), (32, 32)] {
+            let small = crate::world::render::camera_at_resolution(&d435, width, height);
+            assert!(compare_cameras(&small, &d435, &CalibrationTolerance::default()).is_empty());
+        }
         let problems = compare_cameras(&d435, &sim, &CalibrationTolerance::default());
         assert!(problems.iter().any(|p| p.contains("fx")), "{problems:?}");
         assert!(problems.iter().any(|p| p.contains("apart")), "{problems:?}");

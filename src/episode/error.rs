@@ -331,7 +331,9 @@ impl fmt::Display for EpisodeError {
                     let place = problem.place();
                     let (message, fix) = problem.message_and_fix();
                     let at = match (&place.topic, place.log_time_ns) {
-                        (Some(t), Some(ns)) => format!("{t} @ {ns} ns: "),
+                        (Some(t), Some(ns)) if !message.contains(&ns.to_string()) => {
+                            format!("{t} @ {ns} ns: ")
+                        }
                         (Some(t), None) if !message.contains(t.as_str()) => format!("{t}: "),
                         _ => String::new(),
                     };

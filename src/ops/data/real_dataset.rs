@@ -223,14 +223,15 @@ fn read_error(
                 "lower `n_real`, or add recordings to the folder".to_string()
             } else {
                 format!(
-                    "check a recording alone with `gra-repro episode check <FILE>{}`, which \
-                     reports the same problems",
+                    "check a recording alone with `gra-repro episode check <FILE> --mapping \
+                     <MAPPING> --robot <URDF> --camera <CAMERA>{}`, which reports the same \
+                     problems",
                     if params.read.control_hz != 10.0 {
                         format!(" --control-hz {}", params.read.control_hz)
                     } else {
                         String::new()
                     }
-                ) + " --mapping <MAPPING> --robot <URDF> --camera <CAMERA>"
+                )
             };
             OpError::new(error.to_string()).with_hint(hint)
         }
