@@ -9,6 +9,11 @@
 use super::mapping::CalibrationTolerance;
 use crate::camera::Camera;
 
+/// |difference| ≤ allowed; a NaN is never within.
+fn within(difference: f64, allowed: f64) -> bool {
+    difference.abs() <= allowed
+}
+
 /// Every disagreement above the tolerance, one sentence each (empty: the same camera).
 pub fn compare_cameras(
     recorded: &Camera,
@@ -46,7 +51,7 @@ pub fn compare_cameras(
         ),
     ];
     for (name, got, want, allowed) in scaled {
-        if !((got - want).abs() <= allowed) {
+        if !within(got - want, allowed) {
             out.push(format!(
                 "intrinsic {name} is {got:.2} px (at the recipe's {}×{}), the recipe's camera \
                  says {want:.2} px (tolerance {allowed:.2} px)",
@@ -60,7 +65,7 @@ pub fn compare_cameras(
         .zip(&recipe.distortion)
         .enumerate()
     {
-        if !((got - want).abs() <= tolerance.distortion) {
+        if !within(got - want, tolerance.distortion) {
             out.push(format!(
                 "distortion coefficient {} is {got:.4}, the recipe's camera says {want:.4} \
                  (tolerance {})",
@@ -72,7 +77,7 @@ pub fn compare_cameras(
     let recorded_pose = recorded.base_T_camera;
     let recipe_pose = recipe.base_T_camera;
     let distance = (recorded_pose.translation.vector - recipe_pose.translation.vector).norm();
-    if !(distance <= tolerance.translation_m) {
+    if !within(distance, tolerance.translation_m) {
         let t = recorded_pose.translation.vector;
         let r = recipe_pose.translation.vector;
         out.push(format!(
@@ -82,7 +87,7 @@ pub fn compare_cameras(
         ));
     }
     let angle = recorded_pose.rotation.angle_to(&recipe_pose.rotation);
-    if !(angle <= tolerance.rotation_rad) {
+    if !within(angle, tolerance.rotation_rad) {
         out.push(format!(
             "the camera is turned {angle:.3} rad ({:.1}°) from the recipe's camera (tolerance \
              {} rad)",

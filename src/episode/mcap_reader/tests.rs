@@ -502,3 +502,93 @@ fn missing_topics_non_monotonic_clocks_and_nan_poses_are_named() {
         other => panic!("expected a NaN error, got {other:?}"),
     }
 }
+
+/// The layout the episode writer moves to (viewer-friendly): joints named as the URDF names
+/// them with the finger joints beside them, and the camera placed from the URDF's root link.
+/// The default mapping reads it as it reads the legacy layout: the 7 arm joints by name, the
+/// extrinsics composed from `fr3_link0`.
+#[test]
+fn urdf_joint_names_fingers_and_a_root_link_base_frame_read_by_default() {
+    let original = episode();
+    let options = WriterOptions::default();
+    let mut w = EpisodeWriter::new(Path::new("test.mcap"), &options).unwrap();
+    let pose = original.camera.base_T_camera;
+    let t = pose.translation.vector;
+    let q = pose.rotation.into_inner();
+    let c = &original.camera;
+    let info = CameraInfo {
+        header: Header {
+            stamp_ns: 1_700_000_000_000_000_000,
+            frame_id: camera_frame(CAM),
+        },
+        height: c.height,
+        width: c.width,
+        distortion_model: "plumb_bob".into(),
+        d: c.distortion.to_vec(),
+        k: [c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [
+            c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+        ],
+    };
+    w.write_message(
+        &camera_info_topic(CAM),
+        Ros2Type::CameraInfo,
+        0,
+        &info.encode(),
+    )
+    .unwrap();
+    let tf = |parent: &str, child: &str, xyz: [f64; 3], xyzw: [f64; 4]| TransformStamped {
+        header: Header {
+            stamp_ns: 1_700_000_000_000_000_000,
+            frame_id: parent.into(),
+        },
+        child_frame_id: child.into(),
+        translation_m: xyz,
+        rotation_xyzw: xyzw,
+    };
+    w.write_message(
+        TOPIC_TF_STATIC,
+        Ros2Type::TfMessage,
+        0,
+        &encode_tf(&[
+            tf(
+                "fr3_link0",
+                "camera_link",
+                [t.x, t.y, t.z],
+                [q.i, q.j, q.k, q.w],
+            ),
+            tf(
+                "camera_link",
+                &camera_frame(CAM),
+                [0.0; 3],
+                [0.0, 0.0, 0.0, 1.0],
+            ),
+        ]),
+    )
+    .unwrap();
+    w.write_instruction(0, &original.meta.instruction).unwrap();
+    let mut names: Vec<String> = (1..=7).map(|i| format!("fr3_joint{i}")).collect();
+    names.push("fr3_finger_joint1".into());
+    names.push("fr3_finger_joint2".into());
+    for s in &original.steps {
+        let time = s.time_ns;
+        let mut positions = s.joint_positions_rad.clone();
+        positions.extend([s.gripper_width_m / 2.0; 2]);
+        w.write_image(CAM, time, &s.image).unwrap();
+        w.write_joint_state(time, &names, &positions).unwrap();
+        w.write_ee_pose(time, &s.ee_pose).unwrap();
+        w.write_gripper_width(time, s.gripper_width_m).unwrap();
+        w.write_action(time, &s.action).unwrap();
+    }
+    let bytes = w
+        .finish(&original.meta, 10.0, Some(crate::robot::FR3_URDF))
+        .unwrap();
+    let (back, _) = read(&bytes, &ReadOptions::default()).unwrap();
+    assert_eq!(back.steps.len(), original.steps.len());
+    for (a, b) in back.steps.iter().zip(&original.steps) {
+        assert_eq!(a.joint_positions_rad, b.joint_positions_rad);
+    }
+    let d = back.camera.base_T_camera.to_homogeneous() - pose.to_homogeneous();
+    assert!(d.norm() < 1e-9, "{d}");
+}
