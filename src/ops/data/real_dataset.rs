@@ -160,6 +160,9 @@ impl TypedOp for RealDataset {
             }
             false => None,
         };
+        if mapping.is_none() && (params.task.is_some() || params.instruction.is_some()) {
+            mapping = Some(EpisodeMapping::gra_layout(&params.read.camera));
+        }
         if let Some(mapping) = &mut mapping {
             if params.task.is_some() {
                 mapping.episode.task = params.task.clone();
