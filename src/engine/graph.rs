@@ -33,6 +33,10 @@ pub struct GraphNode {
     pub local: serde_json::Value,
     /// Input name → (producing node, its output name).
     pub inputs: BTreeMap<String, (usize, String)>,
+    /// Input name → the file or folder a `source` node reads for it (absolute), so an op's
+    /// messages can name the user's file rather than its materialized copy. Outside the id
+    /// and the key, like `local`.
+    pub input_sources: BTreeMap<String, std::path::PathBuf>,
     pub outputs: Vec<String>,
     /// What each output is on disk (its name when exported).
     pub output_files: BTreeMap<String, OutputFile>,
@@ -46,6 +50,25 @@ pub struct GraphNode {
     pub resources: Resources,
     /// The canonical JSON of `params`, computed once: every id and key hashes it.
     params_canonical: String,
+}
+
+/// `path` with `.` and `dir/..` steps removed (no file system access: links are not
+/// resolved), so messages show `/project/bags`, not `/project/recipes/../bags`.
+fn lexically_normal(path: &std::path::Path) -> std::path::PathBuf {
+    use std::path::Component;
+    let mut out = std::path::PathBuf::new();
+    for component in path.components() {
+        match component {
+            Component::CurDir => {}
+            Component::ParentDir
+                if matches!(out.components().next_back(), Some(Component::Normal(_))) =>
+            {
+                out.pop();
+            }
+            other => out.push(other.as_os_str()),
+        }
+    }
+    out
 }
 
 impl GraphNode {
@@ -67,6 +90,7 @@ impl GraphNode {
             run_params: prepared.run_params,
             local: prepared.local,
             inputs,
+            input_sources: BTreeMap::new(),
             outputs: prepared.signature.outputs,
             output_files: prepared.signature.files,
             determinism: prepared.determinism,
@@ -101,6 +125,7 @@ impl GraphNode {
             run_params,
             local,
             inputs: BTreeMap::new(),
+            input_sources: BTreeMap::new(),
             outputs,
             output_files: BTreeMap::new(),
             determinism,
@@ -222,12 +247,10 @@ impl<'a> GraphBuilder<'a> {
             let inputs = self.connect_inputs(spec, &indices)?;
             op.check_inputs(&prepared.run_params, &self.producers(&inputs))
                 .map_err(|e| self.node_params_error(spec, e))?;
-            let index = self.graph.insert(GraphNode::new(
-                op,
-                prepared,
-                inputs,
-                format!("{context} › {name}"),
-            ));
+            let input_sources = self.input_sources(&inputs);
+            let mut node = GraphNode::new(op, prepared, inputs, format!("{context} › {name}"));
+            node.input_sources = input_sources;
+            let index = self.graph.insert(node);
             indices.insert(name, index);
         }
         Ok(indices)
@@ -335,6 +358,23 @@ impl<'a> GraphBuilder<'a> {
             inputs.insert(input.clone(), (producer, reference.output.clone()));
         }
         Ok(inputs)
+    }
+
+    /// The files or folders `source` nodes read for the inputs they feed.
+    fn input_sources(
+        &self,
+        inputs: &BTreeMap<String, (usize, String)>,
+    ) -> BTreeMap<String, std::path::PathBuf> {
+        inputs
+            .iter()
+            .filter_map(|(input, (producer, _))| {
+                let node = &self.graph.nodes[*producer];
+                let path = node.local["path"]
+                    .as_str()
+                    .filter(|_| node.op == "source")?;
+                Some((input.clone(), lexically_normal(std::path::Path::new(path))))
+            })
+            .collect()
     }
 
     /// What the op's `check_inputs` may know of each input's producer.
