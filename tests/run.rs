@@ -120,7 +120,8 @@ fn overrides_from_the_command_line_change_the_result() {
 
 /// Regression: `--store NAME` (a relative path of one component) failed with `cannot create :
 /// No such file or directory`: the store's folders were created up to the path's parent, which
-/// for such a path is the empty path, not the working directory.
+/// for such a path is the empty path, not the working directory; and an `exec` node given paths
+/// inside a relative store could not find them from its own folder.
 #[test]
 fn a_store_named_by_a_relative_path_is_created_in_the_working_directory() {
     let project = words_project();

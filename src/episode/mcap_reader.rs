@@ -838,6 +838,7 @@ impl<'a> Assembly<'a> {
         let used: BTreeSet<&str> = (self.mapping.mapped_roles().into_iter())
             .map(|(_, topic)| topic)
             .chain(self.mapping.topics.tf.iter().map(String::as_str))
+            .chain([TOPIC_ROBOT_DESCRIPTION])
             .collect();
         for (topic, count) in &self.g.counts {
             if used.contains(topic.as_str()) {

@@ -56,7 +56,10 @@ pub struct Recording {
     pub gripper: Vec<Sample<f64>>,
     pub actions: Vec<Sample<[f64; 7]>>,
     pub instruction: Option<String>,
+    /// The `robot.urdf` attachment, else the first `/robot_description` message (what
+    /// `robot_state_publisher` publishes, latched, and `ros2 bag record -a` keeps).
     pub urdf: Option<String>,
+    robot_description: Option<String>,
     pub calibration: Option<CalibrationFile>,
     pub metadata: Option<BTreeMap<String, String>>,
     pub problems: Vec<EpisodeError>,
@@ -162,6 +165,9 @@ pub fn gather_recording(
         };
         scan_records(bytes, file, ChunkView::RecordsOnly, &mut visit)?;
     }
+    if g.urdf.is_none() {
+        g.urdf = g.robot_description.take();
+    }
     Ok(g)
 }
 
@@ -223,6 +229,10 @@ fn store_message(
             Ok(transforms) => g.transforms[index].extend(transforms),
             Err(e) => g.problem(topic, "decode", bad_message(label, topic, t, e.to_string())),
         }
+    }
+    if topic == TOPIC_ROBOT_DESCRIPTION && g.robot_description.is_none() {
+        // Undecodable: as an unreadable attachment, a problem only where a URDF is needed.
+        g.robot_description = decode_string(data).ok();
     }
     let Some(topic_roles) = roles.get(topic) else {
         return;

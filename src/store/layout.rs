@@ -43,6 +43,9 @@ impl Store {
     /// Opens the store at `root`, creating the layout if it is absent. Blocks while another
     /// process runs `gc` on it.
     pub fn open(root: &Path) -> Result<Store, StoreError> {
+        // Absolute, so that paths handed to the programs of `exec` nodes (which run in their
+        // own folders) and to Slurm jobs name the same store.
+        let root = &std::path::absolute(root).map_err(|e| StoreError::io("resolve", root, e))?;
         match fs::metadata(root) {
             Ok(metadata) if !metadata.is_dir() => {
                 return Err(StoreError::NotADirectory {
