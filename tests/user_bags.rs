@@ -173,7 +173,11 @@ fn a_wrong_bag_gets_every_problem_in_one_report_and_the_node_stores_nothing() {
     let output = project.run(&["--jobs", "1", "run", "recipes/user.toml"]);
     let text = crate::support::render(project.path(), &output);
     assert_eq!(output.status.code(), Some(1), "{text}");
-    assert!(text.contains("[TEMP]/wrong/demo_bad"), "{text}");
+    // The folder as the user types it from the project: relative, not the absolute path.
+    assert!(
+        text.contains("failed: wrong/demo_bad: 3 problems"),
+        "{text}"
+    );
     assert!(
         text.contains("map it with `image = \"/camera/color/image_raw\"`"),
         "{text}"

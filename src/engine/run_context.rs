@@ -73,9 +73,16 @@ impl<'a> RunContext<'a> {
     }
 
     /// The file or folder the user's `source` node reads for input `name`, when one feeds it
-    /// (for messages that name the user's file instead of its copy in the work folder).
-    pub fn input_source_path(&self, name: &str) -> Option<&Path> {
-        self.input_sources.get(name).map(PathBuf::as_path)
+    /// (for messages that name the user's file instead of its copy in the work folder): relative
+    /// to the working directory when it lies below it, as a user types it, else absolute.
+    /// Only messages carry it, never an artifact.
+    pub fn input_source_path(&self, name: &str) -> Option<PathBuf> {
+        let path = self.input_sources.get(name)?;
+        let relative = std::env::current_dir()
+            .ok()
+            .and_then(|cwd| path.strip_prefix(cwd).ok().map(Path::to_path_buf))
+            .filter(|relative| !relative.as_os_str().is_empty());
+        Some(relative.unwrap_or_else(|| path.clone()))
     }
 
     pub fn has_input(&self, name: &str) -> bool {

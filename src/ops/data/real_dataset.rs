@@ -183,7 +183,7 @@ impl TypedOp for RealDataset {
             robot: robot.as_ref(),
             camera: Some(&camera),
         };
-        let user_path = context.input_source_path("episodes").map(Path::to_path_buf);
+        let user_path = context.input_source_path("episodes");
         let episodes = read_recordings(&dir, &params.read, &setup, params.n_real)
             .map_err(|e| read_error(e, &dir, user_path.as_deref(), params))?;
         let dataset_params = RealDatasetParams {
