@@ -593,3 +593,35 @@ fn urdf_joint_names_fingers_and_a_root_link_base_frame_read_by_default() {
     let d = back.camera.base_T_camera.to_homogeneous() - pose.to_homogeneous();
     assert!(d.norm() < 1e-9, "{d}");
 }
+
+/// A recording without the `robot.urdf` attachment takes its URDF from `/robot_description`
+/// (what `ros2 bag record` keeps of robot_state_publisher's latched topic), which counts as read;
+/// with both, the attachment is the one kept.
+#[test]
+fn the_urdf_comes_from_robot_description_when_there_is_no_attachment() {
+    let mut original = episode();
+    let urdf = original
+        .urdf
+        .take()
+        .expect("the synthetic episode has a URDF");
+    let published = events(&original, 0, 1, &[]);
+    let bytes = write_events(&original, &published, |w| {
+        w.write_robot_description(0, &urdf).unwrap()
+    });
+    let (back, report) = read(&bytes, &ReadOptions::default()).unwrap();
+    assert_eq!(back.urdf.as_deref(), Some(urdf.as_str()));
+    assert!(
+        report.ignored_topics.is_empty(),
+        "{:?}",
+        report.ignored_topics
+    );
+    assert_eq!(report.messages[TOPIC_ROBOT_DESCRIPTION], 1);
+
+    original.urdf = Some(urdf.clone());
+    let other = urdf.replace("fr3", "other_robot");
+    let bytes = write_events(&original, &published, |w| {
+        w.write_robot_description(0, &other).unwrap()
+    });
+    let (back, _) = read(&bytes, &ReadOptions::default()).unwrap();
+    assert_eq!(back.urdf.as_deref(), Some(urdf.as_str()));
+}
