@@ -51,6 +51,43 @@ impl CameraCalibration {
         }
     }
 
+    /// The camera with the quaternion exactly as stored (not re-normalized, so a camera written
+    /// by [`Self::from_camera`] comes back bit for bit), or what is wrong: a value that is not
+    /// finite, a quaternion off unit norm by more than 1e-6.
+    pub fn to_camera_as_stored(&self) -> Result<Camera, String> {
+        let values = [self.fx, self.fy, self.cx, self.cy]
+            .into_iter()
+            .chain(self.distortion)
+            .chain(self.translation_m)
+            .chain(self.rotation_xyzw);
+        if values.into_iter().any(|v| !v.is_finite()) {
+            return Err("holds a value that is not a finite number".into());
+        }
+        let [x, y, z, w] = self.rotation_xyzw;
+        let q = Quaternion::new(w, x, y, z);
+        if (q.norm() - 1.0).abs() > 1e-6 {
+            return Err(format!(
+                "rotation_xyzw {:?} is not a unit quaternion (norm {})",
+                self.rotation_xyzw,
+                q.norm()
+            ));
+        }
+        let [tx, ty, tz] = self.translation_m;
+        Ok(Camera {
+            width: self.width,
+            height: self.height,
+            fx: self.fx,
+            fy: self.fy,
+            cx: self.cx,
+            cy: self.cy,
+            distortion: self.distortion,
+            base_T_camera: Isometry3::from_parts(
+                Translation3::new(tx, ty, tz),
+                UnitQuaternion::new_unchecked(q),
+            ),
+        })
+    }
+
     /// The camera, or `None` when the quaternion is zero or a value is not finite.
     pub fn to_camera(&self) -> Option<Camera> {
         let values = [self.fx, self.fy, self.cx, self.cy]

@@ -372,7 +372,7 @@ pub fn read_lerobot_dataset(dir: &Path, limit: Option<usize>) -> Result<LeRobotR
         Some(n) => n,
         None => rows.len(),
     };
-    let waypoint_camera = (extra.waypoint_camera.to_camera())
+    let waypoint_camera = (extra.waypoint_camera.to_camera_as_stored())
         .map_err(|e| LeRobotError::new(&extra_path, format!("waypoint_camera {e}"), EXPORT_FIX))?;
     // Episodes by data file, each file read once.
     let mut by_file: BTreeMap<(usize, usize), BTreeMap<usize, usize>> = BTreeMap::new();
@@ -397,7 +397,7 @@ pub fn read_lerobot_dataset(dir: &Path, limit: Option<usize>) -> Result<LeRobotR
     let mut episodes = Vec::with_capacity(take);
     for (e, row) in rows.into_iter().enumerate().take(take) {
         let record = &extra.episode[e];
-        let camera = (record.camera.to_camera()).map_err(|detail| {
+        let camera = (record.camera.to_camera_as_stored()).map_err(|detail| {
             LeRobotError::new(
                 &extra_path,
                 format!("episode {e}: camera {detail}"),

@@ -7,7 +7,7 @@
 //! Same episodes and options, same bytes.
 
 use super::error::LeRobotError;
-use super::extra::{CameraRecord, EXTRA_FORMAT, EpisodeRecord, GraReproExtra};
+use super::extra::{EXTRA_FORMAT, EpisodeRecord, GraReproExtra};
 use super::info::{Feature, Features, LeRobotInfo};
 use super::parquet_files::{
     arrow_type, bool_column, f32_column, f32_list, f64_list, i64_column, image_column, io_error,
@@ -17,6 +17,7 @@ use super::stats::{FeatureStats, image_stats, vector_stats};
 use super::*;
 use crate::camera::Camera;
 use crate::episode::Episode;
+use crate::episode::calibration_file::CameraCalibration;
 use crate::geometry::{project_path, waypoints_from_normalized};
 use arrow_array::builder::{ListBuilder, StringBuilder};
 use arrow_array::{ArrayRef, RecordBatch};
@@ -586,7 +587,7 @@ fn write_extra(
             episode_id: episode.meta.episode_id.clone(),
             task: episode.meta.task.clone(),
             success: episode.meta.success,
-            camera: CameraRecord::from_camera(&episode.camera),
+            camera: CameraCalibration::from_camera(&options.camera_name, &episode.camera),
             urdf: urdf_index,
         });
     }
@@ -595,7 +596,7 @@ fn write_extra(
         camera_name: options.camera_name.clone(),
         control_hz: shape.control_hz,
         waypoint_horizon: options.horizon,
-        waypoint_camera: CameraRecord::from_camera(waypoint_camera),
+        waypoint_camera: CameraCalibration::from_camera(&options.camera_name, waypoint_camera),
         urdf,
         episode: records,
     };
