@@ -24,6 +24,7 @@ use super::layout::*;
 use super::mapping::{EpisodeMapping, Role};
 use super::recording::{Frame, Joints, Recording, Sample, gather_recording, place};
 use super::resample::{GapRun, Interpolation, Pick, ResampleRule, gap_runs, pick};
+use super::robot_frames::finger_joint_names;
 use super::rosbag2_folder::{is_rosbag2_folder, rosbag2_files};
 use super::tf_tree::TfTree;
 use super::{Episode, EpisodeMeta, EpisodeStep};
@@ -594,11 +595,16 @@ impl<'a> Assembly<'a> {
         let arm_names: Option<Vec<String>> = (self.mapping.joints.arm.clone())
             .or_else(|| chain.as_ref().ok().map(|c| c.variable_names.clone()));
         let fingers = if self.mapping.joints.fingers.is_empty() {
-            self.g
-                .joints
-                .first()
-                .map(|s| franka_fingers(&s.value.names))
-                .unwrap_or_default()
+            // The URDF's finger joints that the recording carries; without a URDF chain,
+            // Franka's finger names.
+            let recorded = (self.g.joints.first()).map_or(&[][..], |s| &s.value.names[..]);
+            match (&robot, &chain) {
+                (Some(robot), Ok(chain)) => finger_joint_names(robot, &chain.variable_joints)
+                    .into_iter()
+                    .filter(|name| recorded.contains(name))
+                    .collect(),
+                _ => franka_fingers(recorded),
+            }
         } else {
             self.mapping.joints.fingers.clone()
         };

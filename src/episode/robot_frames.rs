@@ -39,6 +39,38 @@ pub struct RobotFrames {
     fingers: Vec<Finger>,
 }
 
+/// The finger joints of `robot` beside the arm joints `arm` (joint indices): every prismatic
+/// joint off the arm whose master (itself, or the joint it mimics) is prismatic and off the arm
+/// too, in URDF order.
+fn fingers_of(robot: &Robot, arm: &[usize]) -> Vec<Finger> {
+    let mut fingers = Vec::new();
+    for (index, joint) in robot.joints.iter().enumerate() {
+        if joint.kind != JointKind::Prismatic || arm.contains(&index) {
+            continue;
+        }
+        let (master, multiplier, offset) = match joint.mimic {
+            Some(m) => (m.master, m.multiplier, m.offset),
+            None => (index, 1.0, 0.0),
+        };
+        if robot.joints[master].kind == JointKind::Prismatic && !arm.contains(&master) {
+            fingers.push(Finger {
+                joint: index,
+                multiplier,
+                offset,
+            });
+        }
+    }
+    fingers
+}
+
+/// The names of the finger joints of `robot` beside the arm joints `arm` (see [`fingers_of`]):
+/// what the reader takes as the fingers when a mapping names none.
+pub fn finger_joint_names(robot: &Robot, arm: &[usize]) -> Vec<String> {
+    (fingers_of(robot, arm).iter())
+        .map(|f| robot.joints[f.joint].name.clone())
+        .collect()
+}
+
 impl RobotFrames {
     /// The robot of `urdf` when its chain to the default tip link has `arm_joints` variables
     /// (the length of the episode's joint vectors); `None` when the URDF does not parse or
@@ -51,24 +83,7 @@ impl RobotFrames {
             return None;
         }
         let arm = chain.variable_joints.clone();
-        let mut fingers = Vec::new();
-        for (index, joint) in robot.joints.iter().enumerate() {
-            if joint.kind != JointKind::Prismatic || arm.contains(&index) {
-                continue;
-            }
-            // A finger's master is an independent prismatic joint off the chain (or itself).
-            let (master, multiplier, offset) = match joint.mimic {
-                Some(m) => (m.master, m.multiplier, m.offset),
-                None => (index, 1.0, 0.0),
-            };
-            if robot.joints[master].kind == JointKind::Prismatic && !arm.contains(&master) {
-                fingers.push(Finger {
-                    joint: index,
-                    multiplier,
-                    offset,
-                });
-            }
-        }
+        let fingers = fingers_of(&robot, &arm);
         Some(RobotFrames {
             robot,
             arm,
@@ -152,6 +167,17 @@ mod tests {
         assert_eq!(frames.joint_names(), expected);
         let positions = frames.joint_positions(&FRANKA_READY_POSE, 0.06);
         assert_eq!(&positions[7..], &[0.03, 0.03]);
+        // The reader's default fingers are the same joints, found from the URDF alone.
+        let robot = Robot::from_urdf_str(FR3_URDF).unwrap();
+        let chain = robot.chain(robot.default_tip_link()).unwrap();
+        assert_eq!(
+            finger_joint_names(&robot, &chain.variable_joints),
+            ["fr3_finger_joint1", "fr3_finger_joint2"]
+        );
+        assert!(
+            finger_joint_names(&robot, &[]).len() == 2,
+            "arm joints are revolute"
+        );
     }
 
     #[test]
