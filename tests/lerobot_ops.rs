@@ -139,7 +139,7 @@ fn an_exported_dataset_reads_back_with_pyarrow_and_as_the_same_training_rows() {
 }
 
 #[test]
-fn a_dataset_of_an_older_lerobot_format_fails_the_node_naming_the_file_and_the_fix() {
+fn a_dataset_of_an_older_lerobot_format_fails_the_plan_naming_the_file_and_the_fix() {
     let project = crate::support::Project::new();
     project.write(
         "old/meta/info.json",
@@ -160,8 +160,83 @@ in = { dataset = "old.out" }
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(!output.status.success(), "{stderr}");
     assert!(
-        stderr.contains("`dataset/meta/info.json`: codebase_version is `v2.1`, not `v3.0`"),
+        stderr.contains("`old/meta/info.json`: codebase_version is `v2.1`, not `v3.0`"),
         "{stderr}"
     );
     assert!(stderr.contains("convert_dataset_v21_to_v30"), "{stderr}");
+}
+
+/// LeRobot's own dataset of two Franka episodes (`tests/fixtures/write_lerobot_foreign.py`):
+/// images, joints + a [0, 1] gripper with 1 closed, joint-velocity actions, no EE pose.
+const FOREIGN: &str = r#"
+[node.foreign]
+op = "source"
+path = "ROOT/tests/fixtures/lerobot_foreign"
+
+[node.mapped]
+op = "data.lerobot_dataset"
+in = { dataset = "foreign.out", camera = "camera.out", robot = "robot.out" }
+task = "cube_pad"
+image_width = 8
+image_height = 8
+features = { image = "observation.images.front", gripper = { scale_m = -0.08, offset_m = 0.08 } }
+"#;
+
+#[test]
+fn a_dataset_lerobot_wrote_enters_as_d_real_through_a_feature_mapping() {
+    let nodes = FOREIGN.replace("ROOT", env!("CARGO_MANIFEST_DIR"));
+    let built = build(&[nodes.as_str()]);
+    let dataset = gra_repro::episode::TrainingDataset::from_bytes(
+        &built.bytes("mapped", "dataset"),
+        std::path::Path::new("mapped.dataset"),
+    )
+    .unwrap();
+    assert_eq!(
+        dataset.info.episode_ids,
+        ["episode_000000", "episode_000001"]
+    );
+    assert_eq!(
+        dataset.info.instructions,
+        ["pick up the red cube", "put the cube on the pad"]
+    );
+    // 13 + 11 transitions, the arm moving at every one.
+    assert_eq!(dataset.len(), 24);
+    // Derived gripper commands: open, then closed halfway through each episode.
+    let stats = dataset.info.action_stats.as_ref().unwrap();
+    assert_eq!((stats.min[6], stats.max[6]), (0.0, 1.0), "{stats:?}");
+}
+
+#[test]
+fn a_mapped_dataset_without_a_camera_fails_the_plan_at_the_node() {
+    let project = crate::support::Project::new();
+    let nodes = FOREIGN
+        .replace("ROOT", env!("CARGO_MANIFEST_DIR"))
+        .replace(r#"camera = "camera.out", "#, "");
+    project.write(
+        "recipes/in.toml",
+        &format!("{}{nodes}", crate::pipeline_ops::sources()),
+    );
+    let output = project.run(&["plan", "recipes/in.toml"]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "{stderr}");
+    assert!(stderr.contains("features"), "{stderr}");
+    assert!(stderr.contains("connect input `camera`"), "{stderr}");
+    // Without `features`, a source folder of a dataset gra-repro did not write.
+    let unmapped = FOREIGN
+        .replace("ROOT", env!("CARGO_MANIFEST_DIR"))
+        .split("features =")
+        .next()
+        .unwrap()
+        .replace(r#"task = "cube_pad""#, "");
+    project.write(
+        "recipes/in.toml",
+        &format!("{}{unmapped}", crate::pipeline_ops::sources()),
+    );
+    let output = project.run(&["plan", "recipes/in.toml"]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("was not written by gra-repro (no `meta/gra_repro.toml`)"),
+        "{stderr}"
+    );
 }

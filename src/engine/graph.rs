@@ -54,7 +54,7 @@ pub struct GraphNode {
 
 /// `path` with `.` and `dir/..` steps removed (no file system access: links are not
 /// resolved), so messages show `/project/bags`, not `/project/recipes/../bags`.
-fn lexically_normal(path: &std::path::Path) -> std::path::PathBuf {
+pub(crate) fn lexically_normal(path: &std::path::Path) -> std::path::PathBuf {
     use std::path::Component;
     let mut out = std::path::PathBuf::new();
     for component in path.components() {

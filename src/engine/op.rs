@@ -231,6 +231,32 @@ pub struct Producer<'a> {
     pub local: &'a serde_json::Value,
 }
 
+impl Producer<'_> {
+    /// A `source` node's file or folder as the user names it (see [`user_path`]).
+    pub fn source_path(&self) -> Option<std::path::PathBuf> {
+        let path = self.local["path"]
+            .as_str()
+            .filter(|_| self.op == "source")?;
+        Some(user_path(&super::graph::lexically_normal(
+            std::path::Path::new(path),
+        )))
+    }
+}
+
+/// `path` relative to the working directory when it lies below it, as the user types it;
+/// else as it is.
+pub fn user_path(path: &std::path::Path) -> std::path::PathBuf {
+    std::env::current_dir()
+        .ok()
+        .and_then(|cwd| {
+            path.strip_prefix(cwd)
+                .ok()
+                .map(std::path::Path::to_path_buf)
+        })
+        .filter(|relative| !relative.as_os_str().is_empty())
+        .unwrap_or_else(|| path.to_path_buf())
+}
+
 /// The engine's view of an op.
 pub trait Op: Send + Sync + 'static {
     fn name(&self) -> &'static str;

@@ -77,12 +77,7 @@ impl<'a> RunContext<'a> {
     /// to the working directory when it lies below it, as a user types it, else absolute.
     /// Only messages carry it, never an artifact.
     pub fn input_source_path(&self, name: &str) -> Option<PathBuf> {
-        let path = self.input_sources.get(name)?;
-        let relative = std::env::current_dir()
-            .ok()
-            .and_then(|cwd| path.strip_prefix(cwd).ok().map(Path::to_path_buf))
-            .filter(|relative| !relative.as_os_str().is_empty());
-        Some(relative.unwrap_or_else(|| path.clone()))
+        Some(super::op::user_path(self.input_sources.get(name)?))
     }
 
     pub fn has_input(&self, name: &str) -> bool {

@@ -865,7 +865,7 @@ fn span<T>(samples: &[Sample<T>]) -> Option<(u64, u64)> {
 /// EE pose t to t+1 (`geometry::actions::delta_actions`, the paper's Δa in the base frame) with
 /// the gripper command 1 (open) when the width at t+1 is at least `open_above_m` (default: 90 %
 /// of the episode's largest width), else 0; the last step holds still with its own state.
-fn derive_actions(steps: &mut [EpisodeStep], open_above_m: Option<f64>) {
+pub(super) fn derive_actions(steps: &mut [EpisodeStep], open_above_m: Option<f64>) {
     let Some(widest) = steps.iter().map(|s| s.gripper_width_m).reduce(f64::max) else {
         return;
     };

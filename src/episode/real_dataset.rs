@@ -21,7 +21,8 @@ use crate::geometry::{
 use crate::image::RgbImage;
 use nalgebra::Point3;
 
-/// Parameters of `data.real_dataset`.
+/// How episodes become training rows: the row parameters of `data.real_dataset` and
+/// `data.lerobot_dataset`.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RealDatasetParams {
@@ -31,7 +32,10 @@ pub struct RealDatasetParams {
     pub image_height: u32,
     /// Waypoint horizon K (default 8, the paper's).
     pub horizon: usize,
+    /// Chunk length L (default 24) and tail rule (default `pad_neutral`; OFT's `drop` would cut
+    /// the release out of episodes that stop when the task is done, as the simulated teleop's do).
     pub chunk: ChunkParams,
+    /// Gripper handling (default `normalized`: all 7 dims in [-1, 1], the paper's).
     pub normalization: NormalizationParams,
     /// No sample starts at an idle step (default true): one where the arm does not move, the
     /// gripper command repeats the previous one and the fingers stay still. These are the

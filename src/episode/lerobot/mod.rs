@@ -29,6 +29,7 @@
 pub mod error;
 pub mod extra;
 pub mod info;
+pub mod mapping;
 mod parquet_files;
 pub mod reader;
 pub mod stats;
@@ -37,7 +38,10 @@ pub mod writer;
 pub use error::LeRobotError;
 pub use extra::GraReproExtra;
 pub use info::{Feature, Features, LeRobotInfo};
-pub use reader::{LeRobotRead, read_lerobot_dataset};
+pub use mapping::{FeatureMapping, GripperMapping};
+pub use reader::{
+    LeRobotRead, MappedSetup, read_info, read_lerobot_dataset, read_mapped_lerobot_dataset,
+};
 pub use writer::{ExportOptions, ExportSummary, write_lerobot_dataset};
 
 /// The LeRobot format this module writes and reads.

@@ -1,7 +1,10 @@
-//! Reads a LeRobot v3.0 dataset written by [`super::write_lerobot_dataset`] back into episodes.
-//! Steps: `meta/info.json` (the version and the features), `meta/gra_repro.toml` (what LeRobot
-//! has no field for), `meta/tasks.parquet`, the per-episode rows of `meta/episodes/`, then each
-//! data file the chosen episodes live in (rows grouped by `episode_index`, in `frame_index`
+//! Reads a LeRobot v3.0 dataset into episodes: one written by [`super::write_lerobot_dataset`]
+//! back into the episodes it came from ([`read_lerobot_dataset`]), or any dataset with image
+//! features through a [`FeatureMapping`] and the recipe's camera and robot
+//! ([`read_mapped_lerobot_dataset`]). Steps: `meta/info.json` (the version and the features),
+//! `meta/gra_repro.toml` (what LeRobot has no field for; gra-repro's datasets only),
+//! `meta/tasks.parquet`, the per-episode rows of `meta/episodes/`, then each data file the
+//! chosen episodes live in (rows grouped by `episode_index`, in `frame_index`
 //! order; frames decoded in parallel). Times come from `timestamp` snapped to the control clock
 //! (t_k = round(k·10⁹/hz) ns, as the MCAP reader makes them), so steps on the clock come back
 //! exactly. Every error names the file and says what to do.
@@ -9,11 +12,14 @@
 use super::error::LeRobotError;
 use super::extra::{EXTRA_FORMAT, GraReproExtra};
 use super::info::LeRobotInfo;
+use super::mapping::FeatureMapping;
 use super::parquet_files::{Columns, read_parquet};
 use super::*;
 use crate::camera::Camera;
 use crate::episode::frame_codec::decode_frame;
+use crate::episode::mcap_reader::derive_actions;
 use crate::episode::{Episode, EpisodeMeta, EpisodeStep};
+use crate::robot::Robot;
 use arrow_array::Array;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use rayon::prelude::*;
@@ -40,7 +46,8 @@ struct EpisodeRow {
 const EXPORT_FIX: &str = "write the dataset with data.lerobot_export (docs/formats.md, \
                           \"LeRobot datasets\")";
 
-fn read_info(dir: &Path) -> Result<LeRobotInfo, LeRobotError> {
+/// `meta/info.json`, checked to be LeRobot v3.0.
+pub fn read_info(dir: &Path) -> Result<LeRobotInfo, LeRobotError> {
     let path = dir.join(INFO_PATH);
     let text = std::fs::read_to_string(&path).map_err(|e| {
         LeRobotError::new(
@@ -81,10 +88,11 @@ fn read_extra(dir: &Path) -> Result<GraReproExtra, LeRobotError> {
         LeRobotError::new(
             &path,
             format!(
-                "cannot be read ({e}): the dataset lacks the control rate, episode ids and \
-                 calibration gra-repro reads"
+                "cannot be read ({e}): the dataset was not written by gra-repro, so the control \
+                 rate, episode ids and calibration are not in it"
             ),
-            EXPORT_FIX,
+            "map its features in the node's `features` (image, state, …) and connect the \
+             `camera` (and the `robot` for FK); docs/formats.md, \"LeRobot datasets\"",
         )
     })?;
     let extra: GraReproExtra = toml::from_str(&text)
@@ -99,47 +107,93 @@ fn read_extra(dir: &Path) -> Result<GraReproExtra, LeRobotError> {
     Ok(extra)
 }
 
-/// Checks that the features gra-repro reads are there with the right types; returns the state
-/// width (joints + gripper).
-fn check_features(dir: &Path, info: &LeRobotInfo, camera: &str) -> Result<usize, LeRobotError> {
+/// Feature `name` of `info.json`, checked to be one of `dtypes` (with `len` values per frame
+/// when given); the error lists the features there are.
+fn feature<'a>(
+    dir: &Path,
+    info: &'a LeRobotInfo,
+    name: &str,
+    dtypes: &[&str],
+    len: Option<usize>,
+    fix: &str,
+) -> Result<&'a super::Feature, LeRobotError> {
     let path = dir.join(INFO_PATH);
-    let want = |name: &str, dtypes: &[&str], len: Option<usize>| {
-        let missing = || {
-            let present: Vec<&str> = info.features.names().collect();
-            LeRobotError::new(
-                &path,
-                format!("has no feature `{name}` (features: {})", present.join(", ")),
-                EXPORT_FIX,
-            )
-        };
-        let feature = info.features.get(name).ok_or_else(missing)?;
-        if !dtypes.contains(&feature.dtype.as_str()) || len.is_some_and(|l| feature.len() != l) {
+    let Some(feature) = info.features.get(name) else {
+        let present: Vec<&str> = info.features.names().collect();
+        return Err(LeRobotError::new(
+            &path,
+            format!("has no feature `{name}` (features: {})", present.join(", ")),
+            fix,
+        ));
+    };
+    if feature.dtype == "video" && dtypes == ["image"] {
+        return Err(LeRobotError::new(
+            &path,
+            format!("feature `{name}` is a `video` (frames in MP4 files under `videos/`)"),
+            "this reader reads `image` features (frames embedded in the Parquet files): record \
+             or convert the dataset with images (LeRobot's `use_videos=False`)",
+        ));
+    }
+    if !dtypes.contains(&feature.dtype.as_str()) || len.is_some_and(|l| feature.len() != l) {
+        return Err(LeRobotError::new(
+            &path,
+            format!(
+                "feature `{name}` is {} {:?}, not {}{}",
+                feature.dtype,
+                feature.shape,
+                dtypes.join(" or "),
+                len.map_or(String::new(), |l| format!(" [{l}]"))
+            ),
+            fix,
+        ));
+    }
+    Ok(feature)
+}
+
+const FLOATS: &[&str] = &["float64", "float32"];
+
+/// The columns to read and how a frame's values become a step, checked against `info.json`.
+struct Layout<'a> {
+    mapping: &'a FeatureMapping,
+    state_width: usize,
+    joints: usize,
+    gripper_index: usize,
+}
+
+impl<'a> Layout<'a> {
+    fn new(
+        dir: &Path,
+        info: &LeRobotInfo,
+        mapping: &'a FeatureMapping,
+        joints: usize,
+        fix: &str,
+    ) -> Result<Self, LeRobotError> {
+        let path = dir.join(INFO_PATH);
+        feature(dir, info, &mapping.image, &["image"], None, fix)?;
+        let state_width = feature(dir, info, &mapping.state, FLOATS, None, fix)?.len();
+        let gripper_index = mapping.gripper.index.unwrap_or(joints);
+        if joints == 0 || joints > state_width || gripper_index >= state_width {
             return Err(LeRobotError::new(
                 &path,
                 format!(
-                    "feature `{name}` is {} {:?}, not {}{}",
-                    feature.dtype,
-                    feature.shape,
-                    dtypes.join(" or "),
-                    len.map_or(String::new(), |l| format!(" [{l}]"))
+                    "feature `{}` holds {state_width} values: not {joints} arm joints and a \
+                     gripper value at index {gripper_index}",
+                    mapping.state
                 ),
-                EXPORT_FIX,
+                "set `joints` and `gripper.index` of the node's `features` to where the values \
+                 are in the state vector",
             ));
         }
-        Ok(feature.len())
-    };
-    want(&image_feature(camera), &["image"], None)?;
-    want(EE_POSE, &["float64", "float32"], Some(7))?;
-    want(ACTION, &["float64", "float32"], Some(7))?;
-    let state = want(STATE, &["float64", "float32"], None)?;
-    if state == 0 {
-        return Err(LeRobotError::new(
-            &path,
-            format!("feature `{STATE}` is empty: it must end with the gripper width"),
-            EXPORT_FIX,
-        ));
+        for name in [&mapping.ee_pose, &mapping.action].into_iter().flatten() {
+            feature(dir, info, name, FLOATS, Some(7), fix)?;
+        }
+        Ok(Self {
+            mapping,
+            state_width,
+            joints,
+            gripper_index,
+        })
     }
-    Ok(state)
 }
 
 /// Task texts by `task_index`.
@@ -264,14 +318,16 @@ fn step_time_ns(timestamp_s: f32, control_hz: f64) -> u64 {
     }
 }
 
-/// The steps of every episode in one data file, by episode index.
+/// The steps of every episode in one data file, by episode index. Without an EE pose or action
+/// feature those fields are left at identity and zero, for the caller to derive.
 fn read_data_file(
     path: &Path,
-    image_name: &str,
-    state_width: usize,
+    layout: &Layout<'_>,
     control_hz: f64,
     wanted: &BTreeMap<usize, usize>,
 ) -> Result<BTreeMap<usize, Vec<EpisodeStep>>, LeRobotError> {
+    let mapping = layout.mapping;
+    let image_name = mapping.image.as_str();
     let mut steps: BTreeMap<usize, Vec<(i64, EpisodeStep)>> = BTreeMap::new();
     for batch in read_parquet(path)? {
         let columns = Columns {
@@ -281,9 +337,11 @@ fn read_data_file(
         let episode_index = columns.i64s(EPISODE_INDEX)?;
         let frame_index = columns.i64s(FRAME_INDEX)?;
         let timestamp = columns.f32s(TIMESTAMP)?;
-        let state = columns.vectors(STATE, state_width)?;
-        let pose = columns.vectors(EE_POSE, 7)?;
-        let action = columns.vectors(ACTION, 7)?;
+        let width = layout.state_width;
+        let state = columns.vectors(&mapping.state, width)?;
+        let seven = |name: &Option<String>| name.as_ref().map(|n| columns.vectors(n, 7));
+        let pose = seven(&mapping.ee_pose).transpose()?;
+        let action = seven(&mapping.action).transpose()?;
         let encoded = columns.images(image_name)?;
         let rows: Vec<usize> = (0..episode_index.len())
             .filter(|&r| wanted.contains_key(&(episode_index[r].max(0) as usize)))
@@ -303,17 +361,26 @@ fn read_data_file(
                 )
             })?;
         for (&r, image) in rows.iter().zip(images) {
-            let s = &state[r * state_width..(r + 1) * state_width];
-            let p = &pose[r * 7..(r + 1) * 7];
-            let a = &action[r * 7..(r + 1) * 7];
-            let rotation = UnitQuaternion::new_unchecked(Quaternion::new(p[6], p[3], p[4], p[5]));
+            let s = &state[r * width..(r + 1) * width];
+            let ee_pose = match &pose {
+                Some(pose) => {
+                    let p = &pose[r * 7..(r + 1) * 7];
+                    let q = Quaternion::new(p[6], p[3], p[4], p[5]);
+                    let translation = Translation3::new(p[0], p[1], p[2]);
+                    Isometry3::from_parts(translation, UnitQuaternion::new_unchecked(q))
+                }
+                None => Isometry3::identity(),
+            };
             let step = EpisodeStep {
                 time_ns: step_time_ns(timestamp[r], control_hz),
                 image,
-                joint_positions_rad: s[..state_width - 1].to_vec(),
-                ee_pose: Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), rotation),
-                gripper_width_m: s[state_width - 1],
-                action: std::array::from_fn(|i| a[i]),
+                joint_positions_rad: s[..layout.joints].to_vec(),
+                ee_pose,
+                gripper_width_m: mapping.width_m(s[layout.gripper_index]),
+                action: match &action {
+                    Some(a) => std::array::from_fn(|i| a[r * 7 + i]),
+                    None => [0.0; 7],
+                },
             };
             (steps.entry(episode_index[r] as usize).or_default()).push((frame_index[r], step));
         }
@@ -341,12 +408,53 @@ fn read_data_file(
     Ok(ordered)
 }
 
-/// Reads the first `limit` episodes of the dataset in `dir` (all when `None`).
+/// The episode rows to read: the first `limit` (all when `None`).
+fn take_rows(dir: &Path, rows: usize, limit: Option<usize>) -> Result<usize, LeRobotError> {
+    match limit {
+        Some(n) if n > rows => Err(LeRobotError::new(
+            dir,
+            format!("holds {rows} episodes but {n} were asked for"),
+            "lower `n_real`, or add episodes to the dataset",
+        )),
+        Some(n) => Ok(n),
+        None => Ok(rows),
+    }
+}
+
+/// The steps of the first `take` episodes of `rows`, each data file read once.
+fn read_steps(
+    dir: &Path,
+    rows: &[EpisodeRow],
+    take: usize,
+    layout: &Layout<'_>,
+    control_hz: f64,
+) -> Result<BTreeMap<usize, Vec<EpisodeStep>>, LeRobotError> {
+    let mut by_file: BTreeMap<(usize, usize), BTreeMap<usize, usize>> = BTreeMap::new();
+    for (e, row) in rows.iter().enumerate().take(take) {
+        by_file
+            .entry(row.data_file)
+            .or_default()
+            .insert(e, row.length);
+    }
+    let mut steps = BTreeMap::new();
+    for (&(chunk, file), wanted) in &by_file {
+        let path = dir.join(chunk_file_path("data", chunk, file));
+        steps.extend(read_data_file(&path, layout, control_hz, wanted)?);
+    }
+    Ok(steps)
+}
+
+/// Reads the first `limit` episodes (all when `None`) of a dataset gra-repro wrote (with
+/// `meta/gra_repro.toml`), giving back the episodes it was written from.
 pub fn read_lerobot_dataset(dir: &Path, limit: Option<usize>) -> Result<LeRobotRead, LeRobotError> {
     let info = read_info(dir)?;
     let extra = read_extra(dir)?;
     let extra_path = dir.join(EXTRA_PATH);
-    let state_width = check_features(dir, &info, &extra.camera_name)?;
+    let image = image_feature(&extra.camera_name);
+    let state_width = feature(dir, &info, STATE, FLOATS, None, EXPORT_FIX)?.len();
+    let mapping = FeatureMapping::gra_layout(&extra.camera_name, state_width);
+    let layout = Layout::new(dir, &info, &mapping, state_width.max(1) - 1, EXPORT_FIX)?;
+    debug_assert_eq!(mapping.image, image);
     let tasks = read_tasks(dir)?;
     let rows = read_episode_rows(dir, &tasks)?;
     if rows.len() != extra.episode.len() || rows.len() != info.total_episodes {
@@ -361,39 +469,10 @@ pub fn read_lerobot_dataset(dir: &Path, limit: Option<usize>) -> Result<LeRobotR
             "copy the whole dataset folder, or export it again",
         ));
     }
-    let take = match limit {
-        Some(n) if n > rows.len() => {
-            return Err(LeRobotError::new(
-                dir,
-                format!("holds {} episodes but {n} were asked for", rows.len()),
-                "lower `n_real`, or export more episodes",
-            ));
-        }
-        Some(n) => n,
-        None => rows.len(),
-    };
+    let take = take_rows(dir, rows.len(), limit)?;
     let waypoint_camera = (extra.waypoint_camera.to_camera_as_stored())
         .map_err(|e| LeRobotError::new(&extra_path, format!("waypoint_camera {e}"), EXPORT_FIX))?;
-    // Episodes by data file, each file read once.
-    let mut by_file: BTreeMap<(usize, usize), BTreeMap<usize, usize>> = BTreeMap::new();
-    for (e, row) in rows.iter().enumerate().take(take) {
-        by_file
-            .entry(row.data_file)
-            .or_default()
-            .insert(e, row.length);
-    }
-    let image_name = image_feature(&extra.camera_name);
-    let mut steps: BTreeMap<usize, Vec<EpisodeStep>> = BTreeMap::new();
-    for (&(chunk, file), wanted) in &by_file {
-        let path = dir.join(chunk_file_path("data", chunk, file));
-        steps.extend(read_data_file(
-            &path,
-            &image_name,
-            state_width,
-            extra.control_hz,
-            wanted,
-        )?);
-    }
+    let mut steps = read_steps(dir, &rows, take, &layout, extra.control_hz)?;
     let mut episodes = Vec::with_capacity(take);
     for (e, row) in rows.into_iter().enumerate().take(take) {
         let record = &extra.episode[e];
@@ -429,4 +508,122 @@ pub fn read_lerobot_dataset(dir: &Path, limit: Option<usize>) -> Result<LeRobotR
         waypoint_camera,
         episodes,
     })
+}
+
+/// What a dataset without `meta/gra_repro.toml` takes from the recipe.
+pub struct MappedSetup<'a> {
+    pub mapping: &'a FeatureMapping,
+    /// The calibrated camera the frames were taken with.
+    pub camera: &'a Camera,
+    /// The robot (and its URDF text): the joint count and FK when there is no EE pose feature.
+    pub robot: Option<(&'a Robot, &'a str)>,
+    /// The task identifier of every episode (LeRobot's task is the instruction text).
+    pub task: &'a str,
+}
+
+const MAPPING_FIX: &str = "map the dataset's features in the node's `features` (docs/formats.md, \
+                           \"LeRobot datasets\")";
+
+/// Reads the first `limit` episodes (all when `None`) of any LeRobot v3.0 dataset with image
+/// features, by `setup.mapping`: the control rate is `fps`, the instruction the episode's
+/// task, the id `episode_NNNNNN`, success true (a dataset of demonstrations). The EE pose comes
+/// from FK of the joints and the actions as the paper's Δa of consecutive EE poses when the
+/// mapping names no such feature.
+pub fn read_mapped_lerobot_dataset(
+    dir: &Path,
+    limit: Option<usize>,
+    setup: &MappedSetup<'_>,
+) -> Result<Vec<Episode>, LeRobotError> {
+    let info = read_info(dir)?;
+    let info_path = dir.join(INFO_PATH);
+    let mapping = setup.mapping;
+    let chain = match setup.robot {
+        Some((robot, _)) => Some(robot.chain(robot.default_tip_link()).map_err(|e| {
+            LeRobotError::new(
+                &info_path,
+                format!("the robot has no arm chain: {e}"),
+                MAPPING_FIX,
+            )
+        })?),
+        None => None,
+    };
+    if mapping.ee_pose.is_none() && chain.is_none() {
+        return Err(LeRobotError::new(
+            &info_path,
+            "the mapping names no `ee_pose` feature and FK cannot replace it: no robot",
+            "connect the robot's URDF to input `robot`, or map `ee_pose` in `features`",
+        ));
+    }
+    let Some(joints) = mapping.joints.or(chain.as_ref().map(|c| c.dof())) else {
+        return Err(LeRobotError::new(
+            &info_path,
+            format!(
+                "how many values of `{}` are arm joints is not known",
+                mapping.state
+            ),
+            "set `joints = N` in the node's `features`, or connect input `robot`",
+        ));
+    };
+    if let Some(chain) = chain.as_ref().filter(|c| c.dof() != joints) {
+        return Err(LeRobotError::new(
+            &info_path,
+            format!(
+                "`joints = {joints}`, but the robot's chain to `{}` has {} joints ({})",
+                chain.tip_link,
+                chain.dof(),
+                chain.variable_names.join(", ")
+            ),
+            "connect the URDF of the robot that recorded the dataset, or fix `joints`",
+        ));
+    }
+    let layout = Layout::new(dir, &info, mapping, joints, MAPPING_FIX)?;
+    let tasks = read_tasks(dir)?;
+    let rows = read_episode_rows(dir, &tasks)?;
+    let take = take_rows(dir, rows.len(), limit)?;
+    let control_hz = f64::from(info.fps);
+    let mut steps = read_steps(dir, &rows, take, &layout, control_hz)?;
+    let (width, height) = (setup.camera.width, setup.camera.height);
+    let mut episodes = Vec::with_capacity(take);
+    for (e, row) in rows.into_iter().enumerate().take(take) {
+        let mut steps = steps.remove(&e).unwrap_or_default();
+        // Frames may be a scaled copy of the calibrated image (as a recording may), not
+        // another shape: that would be another camera.
+        let aspect = |w: u32, h: u32| f64::from(w) / f64::from(h.max(1));
+        let other_shape = |s: &&EpisodeStep| {
+            (aspect(s.image.width, s.image.height) / aspect(width, height) - 1.0).abs() > 0.02
+        };
+        if let Some(step) = steps.iter().find(other_shape) {
+            return Err(LeRobotError::new(
+                dir,
+                format!(
+                    "episode {e}: `{}` frames are {}×{}, not the shape of the camera's \
+                     {width}×{height} image",
+                    mapping.image, step.image.width, step.image.height
+                ),
+                "connect the calibration of the camera that recorded this feature",
+            ));
+        }
+        if mapping.ee_pose.is_none() {
+            let chain = chain.as_ref().expect("checked above: FK needs the robot");
+            for step in &mut steps {
+                step.ee_pose = chain.fk_unchecked(&step.joint_positions_rad);
+            }
+        }
+        if mapping.action.is_none() && !steps.is_empty() {
+            derive_actions(&mut steps, mapping.gripper_open_above_m);
+        }
+        episodes.push(Episode {
+            meta: EpisodeMeta {
+                task: setup.task.to_string(),
+                instruction: row.task,
+                episode_id: format!("episode_{e:06}"),
+                success: true,
+            },
+            camera: setup.camera.clone(),
+            urdf: setup.robot.map(|(_, urdf)| urdf.to_string()),
+            control_hz,
+            steps,
+        });
+    }
+    Ok(episodes)
 }

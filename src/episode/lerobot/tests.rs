@@ -213,7 +213,7 @@ fn bad_datasets_are_errors_that_name_the_file_and_the_fix() {
     std::fs::remove_file(&extra).unwrap();
     let error = fails("no extra");
     assert_eq!(error.file, extra);
-    assert!(error.fix.contains("data.lerobot_export"), "{error}");
+    assert!(error.fix.contains("map its features"), "{error}");
     std::fs::write(&extra, &text).unwrap();
 
     // Errors inside the store name the input.
@@ -239,4 +239,215 @@ fn episodes_that_do_not_fit_one_feature_set_are_refused() {
     let error = write_lerobot_dataset(dir.path(), &original, &camera, &ExportOptions::default())
         .unwrap_err();
     assert!(error.fix.contains("integer"), "{error}");
+}
+
+/// The dataset LeRobot 0.7.1 itself wrote (`tests/fixtures/write_lerobot_foreign.py`): two
+/// Franka episodes, DROID's gripper convention (1 closed), joint-velocity actions, no EE pose.
+fn foreign_fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/lerobot_foreign")
+}
+
+fn fr3() -> (crate::robot::Robot, String) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("robots/fr3.urdf");
+    let urdf = std::fs::read_to_string(path).unwrap();
+    (crate::robot::Robot::from_urdf_str(&urdf).unwrap(), urdf)
+}
+
+fn d435() -> crate::camera::Camera {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("cameras/d435_third_person.toml");
+    crate::camera::Camera::load(path).unwrap()
+}
+
+fn droid_mapping() -> FeatureMapping {
+    let text = r#"
+        image = "observation.images.front"
+        gripper = { scale_m = -0.08, offset_m = 0.08 }
+    "#;
+    toml::from_str(text).unwrap()
+}
+
+#[test]
+fn a_dataset_lerobot_wrote_reads_through_a_mapping_with_fk_and_derived_actions() {
+    let (robot, urdf) = fr3();
+    let camera = d435();
+    let mapping = droid_mapping();
+    let setup = MappedSetup {
+        mapping: &mapping,
+        camera: &camera,
+        robot: Some((&robot, &urdf)),
+        task: "cube_pad",
+    };
+    let episodes = read_mapped_lerobot_dataset(&foreign_fixture(), None, &setup).unwrap();
+    let lengths: Vec<usize> = episodes.iter().map(|e| e.steps.len()).collect();
+    assert_eq!(lengths, [14, 12]);
+    let chain = robot.chain(robot.default_tip_link()).unwrap();
+    // The script's READY, rounded as it writes it (not π/4 and π/2 exactly).
+    #[allow(clippy::approx_constant)]
+    let ready = [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398];
+    for (e, episode) in episodes.iter().enumerate() {
+        let meta = &episode.meta;
+        assert_eq!(meta.episode_id, format!("episode_{e:06}"));
+        assert_eq!(meta.task, "cube_pad");
+        assert!(meta.success);
+        assert_eq!(episode.control_hz, 10.0);
+        assert_eq!(episode.urdf.as_deref(), Some(urdf.as_str()));
+        let n = episode.steps.len();
+        for (k, step) in episode.steps.iter().enumerate() {
+            assert_eq!(step.time_ns, k as u64 * 100_000_000, "the 10 Hz clock");
+            // The script's joints, stored as float32.
+            for (i, q) in step.joint_positions_rad.iter().enumerate() {
+                let want = ready[i] + 0.15 * (0.2 * k as f64 + 0.5 * i as f64 + e as f64).sin();
+                assert!(
+                    (q - want).abs() < 1e-6,
+                    "episode {e} step {k} joint {i}: {q}"
+                );
+            }
+            // 0 (open) → 8 cm, 1 (closed) → 0.
+            let want_width = if k < n / 2 { 0.08 } else { 0.0 };
+            assert!((step.gripper_width_m - want_width).abs() < 1e-12);
+            assert_eq!(step.ee_pose, chain.fk_unchecked(&step.joint_positions_rad));
+            // The script's image: r = 4x + 9k, g = 5y + 60e, b = 2(x + y) + 3k (mod 256).
+            let (x, y) = (5u32, 3u32);
+            let pixel = step.image.get(x, y);
+            let want_pixel = [
+                ((x * 4 + k as u32 * 9) % 256) as u8,
+                ((y * 5 + e as u32 * 60) % 256) as u8,
+                (((x + y) * 2 + k as u32 * 3) % 256) as u8,
+            ];
+            assert_eq!(pixel, want_pixel);
+        }
+        // The actions: Δa of consecutive FK poses, open while the width is at its widest.
+        let poses: Vec<_> = episode.steps.iter().map(|s| s.ee_pose).collect();
+        let open: Vec<f64> = (0..n).map(|k| f64::from(u8::from(k < n / 2))).collect();
+        let deltas = crate::geometry::actions::delta_actions(&poses, &open);
+        for (t, delta) in deltas.iter().enumerate() {
+            assert_eq!(&episode.steps[t].action, delta);
+        }
+        assert_eq!(
+            episode.steps[n - 1].action,
+            [0.0; 7],
+            "the last step holds, closed"
+        );
+    }
+    // The instructions are LeRobot's task texts.
+    assert_eq!(episodes[0].meta.instruction, "pick up the red cube");
+    assert_eq!(episodes[1].meta.instruction, "put the cube on the pad");
+    // They make training rows.
+    let params = RealDatasetParams {
+        image_width: 16,
+        image_height: 12,
+        ..Default::default()
+    };
+    let rows = build_real_dataset(&episodes, &camera, &params, None).unwrap();
+    assert_eq!(rows.info.episode_ids, ["episode_000000", "episode_000001"]);
+    assert!(rows.len() > 20, "{} rows", rows.len());
+    // The first episode only.
+    let one = read_mapped_lerobot_dataset(&foreign_fixture(), Some(1), &setup).unwrap();
+    assert_eq!(one, episodes[..1]);
+}
+
+#[test]
+fn a_mapped_read_of_an_export_gives_its_steps_back() {
+    let original = episodes(2, 20);
+    let dir = tempfile::tempdir().unwrap();
+    export(dir.path(), &original, &ExportOptions::default());
+    std::fs::remove_file(dir.path().join(EXTRA_PATH)).unwrap();
+    // Without gra-repro's metadata the plain reader says what to do.
+    let error = read_lerobot_dataset(dir.path(), None).unwrap_err();
+    assert!(error.fix.contains("`features`"), "{error}");
+    let joints = original[0].steps[0].joint_positions_rad.len();
+    let mapping = FeatureMapping::gra_layout("third_person", joints + 1);
+    let camera = original[0].camera.clone();
+    let setup = MappedSetup {
+        mapping: &mapping,
+        camera: &camera,
+        robot: None,
+        task: "t",
+    };
+    let read = read_mapped_lerobot_dataset(dir.path(), None, &setup).unwrap();
+    for (got, want) in read.iter().zip(&original) {
+        assert_eq!(got.steps, want.steps);
+        assert_eq!(got.meta.instruction, want.meta.instruction);
+    }
+}
+
+#[test]
+fn a_mapping_that_does_not_fit_the_dataset_is_refused_with_the_fix() {
+    let (robot, urdf) = fr3();
+    let camera = d435();
+    let read = |mapping: &FeatureMapping, robot: Option<(&crate::robot::Robot, &str)>| {
+        let setup = MappedSetup {
+            mapping,
+            camera: &camera,
+            robot,
+            task: "",
+        };
+        read_mapped_lerobot_dataset(&foreign_fixture(), None, &setup).unwrap_err()
+    };
+    let with_robot = Some((&robot, urdf.as_str()));
+    let mut wrong_image = droid_mapping();
+    wrong_image.image = "observation.images.wrist".into();
+    let error = read(&wrong_image, with_robot);
+    assert!(
+        error.detail.contains("no feature `observation.images.wrist` (features: observation.images.front, observation.state, action,"),
+        "{error}"
+    );
+    // Without an EE pose feature FK needs the robot.
+    let error = read(&droid_mapping(), None);
+    assert!(error.fix.contains("input `robot`"), "{error}");
+    // Joints the URDF chain does not have.
+    let mut six = droid_mapping();
+    six.joints = Some(6);
+    let error = read(&six, with_robot);
+    assert!(
+        error.detail.contains("`joints = 6`, but the robot's chain"),
+        "{error}"
+    );
+    // The action feature is joint velocities and a gripper target, 8 values: not Δa.
+    let mut velocities = droid_mapping();
+    velocities.action = Some("action".into());
+    let error = read(&velocities, with_robot);
+    assert!(
+        error
+            .detail
+            .contains("feature `action` is float32 [8], not float64 or float32 [7]"),
+        "{error}"
+    );
+    // A gripper index past the state vector.
+    let mut past = droid_mapping();
+    past.gripper.index = Some(8);
+    let error = read(&past, with_robot);
+    assert!(
+        error
+            .detail
+            .contains("holds 8 values: not 7 arm joints and a gripper value at index 8"),
+        "{error}"
+    );
+}
+
+#[test]
+fn a_video_feature_is_refused_naming_the_feature() {
+    let dir = tempfile::tempdir().unwrap();
+    let fixture = foreign_fixture();
+    let text = std::fs::read_to_string(fixture.join(INFO_PATH)).unwrap();
+    let text = text.replacen("\"dtype\": \"image\"", "\"dtype\": \"video\"", 1);
+    std::fs::create_dir_all(dir.path().join("meta")).unwrap();
+    std::fs::write(dir.path().join(INFO_PATH), text).unwrap();
+    let (robot, urdf) = fr3();
+    let camera = d435();
+    let mapping = droid_mapping();
+    let setup = MappedSetup {
+        mapping: &mapping,
+        camera: &camera,
+        robot: Some((&robot, &urdf)),
+        task: "",
+    };
+    let error = read_mapped_lerobot_dataset(dir.path(), None, &setup).unwrap_err();
+    assert!(
+        error
+            .detail
+            .contains("`observation.images.front` is a `video`"),
+        "{error}"
+    );
+    assert!(error.fix.contains("use_videos=False"), "{error}");
 }

@@ -1,52 +1,44 @@
-//! `data.lerobot_dataset`: a LeRobot v3.0 dataset tree written by `data.lerobot_export` (from
-//! that op, or from a `source` node naming a dataset folder) → the same `dataset` and `stats`
-//! as `data.real_dataset` makes from the episodes it was exported from (same parameters, same
-//! bytes). The waypoints are projected through the `camera` input when it is connected, else
-//! through the camera the dataset records (`meta/gra_repro.toml`).
+//! `data.lerobot_dataset`: a LeRobot v3.0 dataset tree → training `dataset` and `stats`, as
+//! `data.real_dataset` makes them. A dataset written by `data.lerobot_export` (from that op, or
+//! a `source` node naming its folder) gives the same bytes as `data.real_dataset` on the
+//! episodes it was exported from; its waypoints are projected through input `camera` when
+//! connected, else through the camera it records (`meta/gra_repro.toml`). Any other dataset
+//! with image features is read through the `features` mapping, with input `camera` and, for
+//! the joint count and FK, input `robot`.
 
-use crate::artifact_formats::sources::camera_from_bytes;
+use crate::artifact_formats::sources::{camera_from_bytes, robot_from_bytes};
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
-use crate::episode::lerobot::read_lerobot_dataset;
-use crate::episode::{ChunkParams, NormalizationParams, RealDatasetParams, build_real_dataset};
+use crate::episode::lerobot::{
+    EXTRA_PATH, FeatureMapping, LeRobotError, MappedSetup, read_info, read_lerobot_dataset,
+    read_mapped_lerobot_dataset,
+};
+use crate::episode::{RealDatasetParams, build_real_dataset};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-/// `data.real_dataset`'s parameters, without its MCAP `read` options.
+/// `data.real_dataset`'s parameters without its MCAP `read` options, plus the feature mapping
+/// of a dataset gra-repro did not write.
 #[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Params {
     /// Use the first N episodes (by `episode_index`); `null` = all of them.
     #[serde(default)]
     pub n_real: Option<usize>,
-    /// Model input size in pixels (default 96×96).
-    #[serde(default = "default_side")]
-    pub image_width: u32,
-    #[serde(default = "default_side")]
-    pub image_height: u32,
-    /// Waypoint horizon K (default 8, the paper's).
-    #[serde(default = "default_horizon")]
-    pub horizon: usize,
-    /// Chunk length L (default 24) and tail rule (default `pad_neutral`).
-    #[serde(default)]
-    pub chunk: ChunkParams,
-    /// No sample starts at an idle step (default true; OpenVLA's no-op filter).
-    #[serde(default = "default_true")]
-    pub skip_idle: bool,
-    /// Gripper handling (default `normalized`).
-    #[serde(default)]
-    pub normalization: NormalizationParams,
-}
-
-fn default_side() -> u32 {
-    96
-}
-fn default_horizon() -> usize {
-    crate::geometry::DEFAULT_HORIZON
-}
-fn default_true() -> bool {
-    true
+    /// Rows: as `data.real_dataset`'s (`image_width`, `image_height`, `horizon`, `chunk`,
+    /// `skip_idle`, `normalization`).
+    #[serde(flatten)]
+    pub rows: RealDatasetParams,
+    /// Which features are the frames, the joints and the gripper (and the EE pose and actions,
+    /// if any), for a dataset without `meta/gra_repro.toml`; it then needs input `camera`, and
+    /// input `robot` for the joint count and FK.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub features: Option<FeatureMapping>,
+    /// The task identifier of a mapped dataset's episodes (default empty; LeRobot's task is
+    /// the instruction text, which becomes the instruction).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub task: Option<String>,
 }
 
 pub struct LeRobotDataset;
@@ -55,7 +47,7 @@ impl TypedOp for LeRobotDataset {
     type Params = Params;
     const NAME: &'static str = "data.lerobot_dataset";
     const VERSION: u32 = 1;
-    const SUMMARY: &'static str = "a LeRobot v3.0 dataset (+ camera) → training dataset and action statistics, as data.real_dataset";
+    const SUMMARY: &'static str = "a LeRobot v3.0 dataset (+ camera, robot) → training dataset and action statistics, as data.real_dataset";
 
     fn fingerprint() -> &'static str {
         crate::code_fingerprint!()
@@ -63,7 +55,7 @@ impl TypedOp for LeRobotDataset {
 
     fn signature(_params: &Params) -> Signature {
         Signature::new(&["dataset"], &["dataset", "stats"])
-            .with_optional(&["camera"])
+            .with_optional(&["camera", "robot"])
             .files(&[("dataset", "gradset"), ("stats", "json")])
     }
 
@@ -73,7 +65,46 @@ impl TypedOp for LeRobotDataset {
         params: &Params,
         inputs: &BTreeMap<String, Producer<'_>>,
     ) -> Result<(), ParamsError> {
-        crate::ops::plan_checks::at_most_recorded(params.n_real, "n_real", "dataset", inputs)
+        crate::ops::plan_checks::at_most_recorded(params.n_real, "n_real", "dataset", inputs)?;
+        if params.features.is_some() && !inputs.contains_key("camera") {
+            return Err(ParamsError::at(
+                "features",
+                "a mapped dataset needs the calibrated camera its frames were taken with",
+            )
+            .with_hint("connect input `camera` (a calibration file, `cameras/*.toml`)"));
+        }
+        if let Some(robot) = crate::ops::plan_checks::source_robot("robot", inputs) {
+            robot?;
+        }
+        // A source folder of a dataset gra-repro did not write needs the mapping; its
+        // info.json is read here, so a wrong version fails the plan too.
+        let source_dir = (inputs.get("dataset"))
+            .filter(|p| p.op == "source" && p.local["kind"] == "dir")
+            .and_then(|p| Some((p.local["path"].as_str()?, p.source_path()?)));
+        if let Some((dir, shown)) = source_dir.map(|(d, s)| (std::path::Path::new(d), s)) {
+            let at_input = |message: String, hint: String| ParamsError {
+                path: Vec::new(),
+                message: format!("input `dataset`: {message}"),
+                hint: Some(hint),
+            };
+            read_info(dir).map_err(|e| {
+                let e = e.within(dir, &shown.display().to_string());
+                at_input(format!("`{}`: {}", e.file.display(), e.detail), e.fix)
+            })?;
+            if params.features.is_none() && !dir.join(EXTRA_PATH).exists() {
+                return Err(at_input(
+                    format!(
+                        "`{}` was not written by gra-repro (no `{EXTRA_PATH}`)",
+                        shown.display()
+                    ),
+                    "map its features with `features = { image = \"observation.images.…\" }` \
+                     and connect `camera` (and `robot` for FK); docs/formats.md, \"LeRobot \
+                     datasets\""
+                        .into(),
+                ));
+            }
+        }
+        Ok(())
     }
 
     fn check(params: &Params, _context: &PrepareContext) -> Result<serde_json::Value, ParamsError> {
@@ -81,7 +112,14 @@ impl TypedOp for LeRobotDataset {
             return Err(ParamsError::at("n_real", "must be at least 1")
                 .with_hint("use null for every episode"));
         }
-        if params.chunk.length == 0 {
+        if params.task.is_some() && params.features.is_none() {
+            return Err(ParamsError::at(
+                "task",
+                "only a mapped dataset takes its task from the node",
+            )
+            .with_hint("gra-repro's datasets keep each episode's task in `meta/gra_repro.toml`"));
+        }
+        if params.rows.chunk.length == 0 {
             return Err(ParamsError::at(
                 "chunk",
                 "the chunk length L must be at least 1",
@@ -93,28 +131,46 @@ impl TypedOp for LeRobotDataset {
     fn run(params: &Params, context: &mut RunContext<'_>) -> Result<(), OpError> {
         let dir = context.work_dir().join("dataset");
         context.materialize_input("dataset", &dir)?;
-        let read = read_lerobot_dataset(&dir, params.n_real).map_err(|e| {
-            let e = e.within(&dir, "dataset");
+        let user = (context.input_source_path("dataset"))
+            .map_or("dataset".to_string(), |p| p.display().to_string());
+        let read_error = |e: LeRobotError| {
+            let e = e.within(&dir, &user);
             OpError::new(format!("`{}`: {}", e.file.display(), e.detail)).with_hint(e.fix)
-        })?;
-        let camera = if context.has_input("camera") {
-            camera_from_bytes(&context.input_bytes("camera")?, "camera")?
-        } else {
-            read.waypoint_camera.clone()
         };
-        let dataset_params = RealDatasetParams {
-            image_width: params.image_width,
-            image_height: params.image_height,
-            horizon: params.horizon,
-            chunk: params.chunk,
-            normalization: params.normalization,
-            skip_idle: params.skip_idle,
+        let camera = match context.has_input("camera") {
+            true => Some(camera_from_bytes(
+                &context.input_bytes("camera")?,
+                "camera",
+            )?),
+            false => None,
         };
-        let dataset = build_real_dataset(&read.episodes, &camera, &dataset_params, None)?;
+        let (episodes, camera) = match (&params.features, camera) {
+            (Some(mapping), Some(camera)) => {
+                let robot = match context.has_input("robot") {
+                    true => Some(robot_from_bytes(&context.input_bytes("robot")?, "robot")?),
+                    false => None,
+                };
+                let setup = MappedSetup {
+                    mapping,
+                    camera: &camera,
+                    robot: robot.as_ref().map(|(urdf, robot)| (robot, urdf.as_str())),
+                    task: params.task.as_deref().unwrap_or(""),
+                };
+                let episodes =
+                    read_mapped_lerobot_dataset(&dir, params.n_real, &setup).map_err(read_error)?;
+                (episodes, camera)
+            }
+            (Some(_), None) => return Err(OpError::new("a mapped dataset needs input `camera`")),
+            (None, camera) => {
+                let read = read_lerobot_dataset(&dir, params.n_real).map_err(read_error)?;
+                (read.episodes, camera.unwrap_or(read.waypoint_camera))
+            }
+        };
+        let dataset = build_real_dataset(&episodes, &camera, &params.rows, None)?;
         context.log(format!(
             "{} rows from {} episodes",
             dataset.len(),
-            read.episodes.len()
+            episodes.len()
         ));
         let stats = dataset
             .info

@@ -15,8 +15,7 @@ use crate::artifact_formats::sources::{camera_from_bytes, robot_from_bytes};
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
 use crate::episode::{
-    ChunkParams, EpisodeMapping, NormalizationParams, ReadOptions, ReadSetup, RealDatasetParams,
-    build_real_dataset,
+    EpisodeMapping, ReadOptions, ReadSetup, RealDatasetParams, build_real_dataset,
 };
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -29,25 +28,11 @@ pub struct Params {
     /// Use the first N episodes (by file name); `null` = all of them.
     #[serde(default)]
     pub n_real: Option<usize>,
-    /// Model input size in pixels (default 96×96).
-    #[serde(default = "default_side")]
-    pub image_width: u32,
-    #[serde(default = "default_side")]
-    pub image_height: u32,
-    /// Waypoint horizon K (default 8, the paper's).
-    #[serde(default = "default_horizon")]
-    pub horizon: usize,
-    /// Chunk length L (default 24) and tail rule (default `pad_neutral`; OFT's `drop` would cut
-    /// the release out of episodes that stop when the task is done, as the simulated teleop's do).
-    #[serde(default)]
-    pub chunk: ChunkParams,
-    /// No sample starts at an idle step: no motion, the same gripper command, the fingers still
-    /// (default true; OpenVLA's no-op filter).
-    #[serde(default = "default_true")]
-    pub skip_idle: bool,
-    /// Gripper handling (default `normalized`: all 7 dims in [-1, 1], the paper's).
-    #[serde(default)]
-    pub normalization: NormalizationParams,
+    /// Rows: model input size, horizon K, chunking, idle-step filter, gripper handling (keys
+    /// `image_width`, `image_height`, `horizon`, `chunk`, `skip_idle`, `normalization`; shared
+    /// with `data.lerobot_dataset`).
+    #[serde(flatten)]
+    pub rows: RealDatasetParams,
     /// How the MCAP files are read (camera topic, control rate, resampling, gaps).
     #[serde(default)]
     pub read: ReadOptions,
@@ -59,16 +44,6 @@ pub struct Params {
     /// (overrides the mapping's `[episode] instruction`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub instruction: Option<String>,
-}
-
-fn default_side() -> u32 {
-    96
-}
-fn default_horizon() -> usize {
-    8
-}
-fn default_true() -> bool {
-    true
 }
 
 pub struct RealDataset;
@@ -85,12 +60,13 @@ fn check_source_mapping(inputs: &BTreeMap<String, Producer<'_>>) -> Result<(), P
     let Some(path) = producer.local["path"].as_str() else {
         return Ok(());
     };
+    let shown = producer.source_path().unwrap_or_else(|| path.into());
     let text = std::fs::read_to_string(path).map_err(|e| ParamsError {
         path: Vec::new(),
-        message: format!("input `mapping` (`{path}`): {e}"),
+        message: format!("input `mapping` (`{}`): {e}", shown.display()),
         hint: None,
     })?;
-    EpisodeMapping::from_toml(&text, Path::new(path))
+    EpisodeMapping::from_toml(&text, &shown)
         .map(|_| ())
         .map_err(|e| {
             let (message, hint) = match e.split_once("\n\nhint: ") {
@@ -139,7 +115,7 @@ impl TypedOp for RealDataset {
             return Err(ParamsError::at("n_real", "must be at least 1")
                 .with_hint("use null for every episode"));
         }
-        if params.chunk.length == 0 {
+        if params.rows.chunk.length == 0 {
             return Err(ParamsError::at(
                 "chunk",
                 "the chunk length L must be at least 1",
@@ -186,15 +162,7 @@ impl TypedOp for RealDataset {
         let user_path = context.input_source_path("episodes");
         let episodes = read_recordings(&dir, &params.read, &setup, params.n_real)
             .map_err(|e| read_error(e, &dir, user_path.as_deref(), params))?;
-        let dataset_params = RealDatasetParams {
-            image_width: params.image_width,
-            image_height: params.image_height,
-            horizon: params.horizon,
-            chunk: params.chunk,
-            normalization: params.normalization,
-            skip_idle: params.skip_idle,
-        };
-        let dataset = build_real_dataset(&episodes, &camera, &dataset_params, None)?;
+        let dataset = build_real_dataset(&episodes, &camera, &params.rows, None)?;
         context.log(format!(
             "{} rows from {} episodes",
             dataset.len(),
