@@ -107,6 +107,31 @@ fn a_franka_realsense_bag_enters_the_pipeline_through_the_shipped_mapping() {
     assert!(text.starts_with("bags/demo_000: rosbag2 folder, 2 file(s) in recording order"));
     let first = text.find("demo_000_0.mcap").expect("first file");
     assert!(text[first..].contains("demo_000_1.mcap"), "{text}");
+    // rosbags' own reader opens the folder too, and reads the messages of both files.
+    let per_file: Vec<u64> = (text.lines())
+        .filter_map(|l| l.strip_prefix("messages:"))
+        .map(|n| n.trim().parse().unwrap())
+        .collect();
+    assert_eq!(per_file.len(), 2, "{text}");
+    let read = Command::new("python3")
+        .args([
+            "-c",
+            "import sys; from pathlib import Path; from rosbags.highlevel import AnyReader\n\
+             with AnyReader([Path(sys.argv[1])]) as r: print(sum(1 for _ in r.messages()), r.message_count)",
+        ])
+        .arg(project.path().join("bags/demo_000"))
+        .output()
+        .unwrap();
+    assert!(
+        read.status.success(),
+        "{}",
+        String::from_utf8_lossy(&read.stderr)
+    );
+    let total: u64 = per_file.iter().sum();
+    assert_eq!(
+        String::from_utf8_lossy(&read.stdout).trim(),
+        format!("{total} {total}")
+    );
     let node = dataset_node("bags");
     let built = build_in(project, &[node.as_str()]);
     let bytes = built.bytes("real", "dataset");
