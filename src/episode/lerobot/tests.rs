@@ -266,18 +266,30 @@ fn droid_mapping() -> FeatureMapping {
     toml::from_str(text).unwrap()
 }
 
+/// `dir` read through `mapping` with the D435 camera, the FR3 (when `with_robot`) and task
+/// `cube_pad`.
+fn read_mapped(
+    dir: &Path,
+    mapping: &FeatureMapping,
+    with_robot: bool,
+    limit: Option<usize>,
+) -> Result<Vec<Episode>, LeRobotError> {
+    let (robot, urdf) = fr3();
+    let camera = d435();
+    let setup = MappedSetup {
+        mapping,
+        camera: &camera,
+        robot: with_robot.then_some((&robot, urdf.as_str())),
+        task: "cube_pad",
+    };
+    read_mapped_lerobot_dataset(dir, limit, &setup)
+}
+
 #[test]
 fn a_dataset_lerobot_wrote_reads_through_a_mapping_with_fk_and_derived_actions() {
     let (robot, urdf) = fr3();
     let camera = d435();
-    let mapping = droid_mapping();
-    let setup = MappedSetup {
-        mapping: &mapping,
-        camera: &camera,
-        robot: Some((&robot, &urdf)),
-        task: "cube_pad",
-    };
-    let episodes = read_mapped_lerobot_dataset(&foreign_fixture(), None, &setup).unwrap();
+    let episodes = read_mapped(&foreign_fixture(), &droid_mapping(), true, None).unwrap();
     let lengths: Vec<usize> = episodes.iter().map(|e| e.steps.len()).collect();
     assert_eq!(lengths, [14, 12]);
     let chain = robot.chain(robot.default_tip_link()).unwrap();
@@ -342,7 +354,7 @@ fn a_dataset_lerobot_wrote_reads_through_a_mapping_with_fk_and_derived_actions()
     assert_eq!(rows.info.episode_ids, ["episode_000000", "episode_000001"]);
     assert!(rows.len() > 20, "{} rows", rows.len());
     // The first episode only.
-    let one = read_mapped_lerobot_dataset(&foreign_fixture(), Some(1), &setup).unwrap();
+    let one = read_mapped(&foreign_fixture(), &droid_mapping(), true, Some(1)).unwrap();
     assert_eq!(one, episodes[..1]);
 }
 
@@ -373,32 +385,23 @@ fn a_mapped_read_of_an_export_gives_its_steps_back() {
 
 #[test]
 fn a_mapping_that_does_not_fit_the_dataset_is_refused_with_the_fix() {
-    let (robot, urdf) = fr3();
-    let camera = d435();
-    let read = |mapping: &FeatureMapping, robot: Option<(&crate::robot::Robot, &str)>| {
-        let setup = MappedSetup {
-            mapping,
-            camera: &camera,
-            robot,
-            task: "",
-        };
-        read_mapped_lerobot_dataset(&foreign_fixture(), None, &setup).unwrap_err()
+    let read = |mapping: &FeatureMapping, with_robot: bool| {
+        read_mapped(&foreign_fixture(), mapping, with_robot, None).unwrap_err()
     };
-    let with_robot = Some((&robot, urdf.as_str()));
     let mut wrong_image = droid_mapping();
     wrong_image.image = "observation.images.wrist".into();
-    let error = read(&wrong_image, with_robot);
+    let error = read(&wrong_image, true);
     assert!(
         error.detail.contains("no feature `observation.images.wrist` (features: observation.images.front, observation.state, action,"),
         "{error}"
     );
     // Without an EE pose feature FK needs the robot.
-    let error = read(&droid_mapping(), None);
+    let error = read(&droid_mapping(), false);
     assert!(error.fix.contains("input `robot`"), "{error}");
     // Joints the URDF chain does not have.
     let mut six = droid_mapping();
     six.joints = Some(6);
-    let error = read(&six, with_robot);
+    let error = read(&six, true);
     assert!(
         error.detail.contains("`joints = 6`, but the robot's chain"),
         "{error}"
@@ -406,7 +409,7 @@ fn a_mapping_that_does_not_fit_the_dataset_is_refused_with_the_fix() {
     // The action feature is joint velocities and a gripper target, 8 values: not Δa.
     let mut velocities = droid_mapping();
     velocities.action = Some("action".into());
-    let error = read(&velocities, with_robot);
+    let error = read(&velocities, true);
     assert!(
         error
             .detail
@@ -416,7 +419,7 @@ fn a_mapping_that_does_not_fit_the_dataset_is_refused_with_the_fix() {
     // A gripper index past the state vector.
     let mut past = droid_mapping();
     past.gripper.index = Some(8);
-    let error = read(&past, with_robot);
+    let error = read(&past, true);
     assert!(
         error
             .detail
@@ -433,16 +436,7 @@ fn a_video_feature_is_refused_naming_the_feature() {
     let text = text.replacen("\"dtype\": \"image\"", "\"dtype\": \"video\"", 1);
     std::fs::create_dir_all(dir.path().join("meta")).unwrap();
     std::fs::write(dir.path().join(INFO_PATH), text).unwrap();
-    let (robot, urdf) = fr3();
-    let camera = d435();
-    let mapping = droid_mapping();
-    let setup = MappedSetup {
-        mapping: &mapping,
-        camera: &camera,
-        robot: Some((&robot, &urdf)),
-        task: "",
-    };
-    let error = read_mapped_lerobot_dataset(dir.path(), None, &setup).unwrap_err();
+    let error = read_mapped(dir.path(), &droid_mapping(), true, None).unwrap_err();
     assert!(
         error
             .detail
