@@ -240,3 +240,45 @@ fn a_mapped_dataset_without_a_camera_fails_the_plan_at_the_node() {
         "{stderr}"
     );
 }
+
+#[test]
+fn a_video_dataset_lerobot_wrote_enters_as_the_same_rows_but_for_the_frames() {
+    let found = Command::new("ffmpeg")
+        .arg("-version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !found {
+        assert!(
+            std::env::var("GRA_REPRO_FFMPEG_TESTS").as_deref() != Ok("1"),
+            "GRA_REPRO_FFMPEG_TESTS=1 but ffmpeg does not run"
+        );
+        eprintln!("skipped: ffmpeg is not installed");
+        return;
+    }
+    let images = FOREIGN.replace("ROOT", env!("CARGO_MANIFEST_DIR"));
+    let video = images
+        .replace("lerobot_foreign", "lerobot_foreign_video")
+        .replace("[node.foreign]", "[node.foreign_video]")
+        .replace("foreign.out", "foreign_video.out")
+        .replace("[node.mapped]", "[node.mapped_video]");
+    let built = build(&[images.as_str(), video.as_str()]);
+    let read = |node: &str| {
+        gra_repro::episode::TrainingDataset::from_bytes(
+            &built.bytes(node, "dataset"),
+            std::path::Path::new(node),
+        )
+        .unwrap()
+    };
+    let (from_images, from_video) = (read("mapped"), read("mapped_video"));
+    assert_eq!(from_video.info.episode_ids, from_images.info.episode_ids);
+    assert_eq!(from_video.len(), from_images.len());
+    // The same actions (joints, FK, Δa); the frames are the AV1 copies.
+    assert_eq!(
+        built.bytes("mapped_video", "stats"),
+        built.bytes("mapped", "stats")
+    );
+    assert_ne!(
+        built.bytes("mapped_video", "dataset"),
+        built.bytes("mapped", "dataset")
+    );
+}

@@ -10,8 +10,9 @@ use super::{ACTION, EE_POSE, STATE};
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FeatureMapping {
-    /// The camera frames: an `image` feature, e.g. `observation.images.front` (PNG or JPEG
-    /// embedded in the Parquet files; `video` features are not read).
+    /// The camera frames, e.g. `observation.images.front`: an `image` feature (PNG or JPEG
+    /// embedded in the Parquet files) or a `video` one (MP4 files under `videos/`, decoded by
+    /// the `ffmpeg` program).
     pub image: String,
     /// The vector feature that holds the arm joints (radians, in the URDF chain's order) and
     /// the gripper (default `observation.state`).

@@ -33,6 +33,7 @@ pub mod mapping;
 mod parquet_files;
 pub mod reader;
 pub mod stats;
+pub mod video;
 pub mod writer;
 
 pub use error::LeRobotError;

@@ -255,6 +255,18 @@ impl<'a> Columns<'a> {
         }
     }
 
+    pub fn f64s(&self, name: &str) -> Result<Vec<f64>, LeRobotError> {
+        let column = self.column(name)?;
+        self.no_nulls(name, column)?;
+        match column.data_type() {
+            DataType::Float64 => Ok(column.as_primitive::<Float64Type>().values().to_vec()),
+            DataType::Float32 => Ok((column.as_primitive::<Float32Type>().values().iter())
+                .map(|&v| f64::from(v))
+                .collect()),
+            other => Err(self.wrong(name, format!("is {other}, not float64"))),
+        }
+    }
+
     pub fn strings(&self, name: &str) -> Result<Vec<String>, LeRobotError> {
         let column = self.column(name)?;
         self.no_nulls(name, column)?;

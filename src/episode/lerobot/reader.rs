@@ -14,16 +14,18 @@ use super::extra::{EXTRA_FORMAT, GraReproExtra};
 use super::info::LeRobotInfo;
 use super::mapping::FeatureMapping;
 use super::parquet_files::{Columns, read_parquet};
+use super::video::decode_video_frames;
 use super::*;
 use crate::camera::Camera;
 use crate::episode::frame_codec::decode_frame;
 use crate::episode::mcap_reader::derive_actions;
 use crate::episode::{Episode, EpisodeMeta, EpisodeStep};
+use crate::image::RgbImage;
 use crate::robot::Robot;
 use arrow_array::Array;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use rayon::prelude::*;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 /// A dataset read back.
@@ -41,6 +43,8 @@ struct EpisodeRow {
     length: usize,
     data_file: (usize, usize),
     task: String,
+    /// Where the frames of a `video` feature are: (chunk, file) and the start time in it.
+    video: Option<((usize, usize), f64)>,
 }
 
 const EXPORT_FIX: &str = "write the dataset with data.lerobot_export (docs/formats.md, \
@@ -130,8 +134,8 @@ fn feature<'a>(
         return Err(LeRobotError::new(
             &path,
             format!("feature `{name}` is a `video` (frames in MP4 files under `videos/`)"),
-            "this reader reads `image` features (frames embedded in the Parquet files): record \
-             or convert the dataset with images (LeRobot's `use_videos=False`)",
+            "gra-repro's own datasets hold images; read a dataset with video features through \
+             the node's `features` mapping",
         ));
     }
     if !dtypes.contains(&feature.dtype.as_str()) || len.is_some_and(|l| feature.len() != l) {
@@ -158,18 +162,36 @@ struct Layout<'a> {
     state_width: usize,
     joints: usize,
     gripper_index: usize,
+    /// A `video` image feature's frame size (width, height); `None` for `image`.
+    video: Option<(u32, u32)>,
 }
 
 impl<'a> Layout<'a> {
+    /// `image_dtypes`: `image`, and `video` where videos are read.
     fn new(
         dir: &Path,
         info: &LeRobotInfo,
         mapping: &'a FeatureMapping,
         joints: usize,
+        image_dtypes: &[&str],
         fix: &str,
     ) -> Result<Self, LeRobotError> {
         let path = dir.join(INFO_PATH);
-        feature(dir, info, &mapping.image, &["image"], None, fix)?;
+        let image = feature(dir, info, &mapping.image, image_dtypes, None, fix)?;
+        let video = match (image.dtype.as_str(), image.shape.as_slice()) {
+            ("video", &[height, width, 3]) => Some((width as u32, height as u32)),
+            ("video", shape) => {
+                return Err(LeRobotError::new(
+                    &path,
+                    format!(
+                        "video feature `{}` has shape {shape:?}, not [height, width, 3]",
+                        mapping.image
+                    ),
+                    fix,
+                ));
+            }
+            _ => None,
+        };
         let state_width = feature(dir, info, &mapping.state, FLOATS, None, fix)?.len();
         let gripper_index = mapping.gripper.index.unwrap_or(joints);
         if joints == 0 || joints > state_width || gripper_index >= state_width {
@@ -192,6 +214,7 @@ impl<'a> Layout<'a> {
             state_width,
             joints,
             gripper_index,
+            video,
         })
     }
 }
@@ -216,6 +239,7 @@ fn read_tasks(dir: &Path) -> Result<BTreeMap<i64, String>, LeRobotError> {
 fn read_episode_rows(
     dir: &Path,
     tasks: &BTreeMap<i64, String>,
+    video_key: Option<&str>,
 ) -> Result<Vec<EpisodeRow>, LeRobotError> {
     let root = dir.join(EPISODES_DIR);
     let mut files: Vec<PathBuf> = Vec::new();
@@ -244,6 +268,14 @@ fn read_episode_rows(
             let length = columns.i64s("length")?;
             let chunk = columns.i64s("data/chunk_index")?;
             let file_index = columns.i64s("data/file_index")?;
+            let video = match video_key {
+                Some(key) => Some((
+                    columns.i64s(&format!("videos/{key}/chunk_index"))?,
+                    columns.i64s(&format!("videos/{key}/file_index"))?,
+                    columns.f64s(&format!("videos/{key}/from_timestamp"))?,
+                )),
+                None => None,
+            };
             // The task of an episode: the first of its `tasks` list, found by text.
             let task_lists = columns.column("tasks")?;
             let task_texts = arrow_array::cast::AsArray::as_list_opt::<i32>(task_lists.as_ref())
@@ -275,6 +307,9 @@ fn read_episode_rows(
                     length: length[r].max(0) as usize,
                     data_file: (chunk[r].max(0) as usize, file_index[r].max(0) as usize),
                     task: text,
+                    video: (video.as_ref()).map(|(c, f, from)| {
+                        ((c[r].max(0) as usize, f[r].max(0) as usize), from[r])
+                    }),
                 };
                 rows.push((index[r], row));
             }
@@ -342,13 +377,24 @@ fn read_data_file(
         let seven = |name: &Option<String>| name.as_ref().map(|n| columns.vectors(n, 7));
         let pose = seven(&mapping.ee_pose).transpose()?;
         let action = seven(&mapping.action).transpose()?;
-        let encoded = columns.images(image_name)?;
+        let encoded = match layout.video {
+            Some(_) => None,
+            None => Some(columns.images(image_name)?),
+        };
         let rows: Vec<usize> = (0..episode_index.len())
             .filter(|&r| wanted.contains_key(&(episode_index[r].max(0) as usize)))
             .collect();
+        // A video feature's frames come from its MP4 files afterwards (`video_frames`).
         let images = rows
             .par_iter()
-            .map(|&r| decode_frame(encoded[r]).map_err(|e| (r, e)))
+            .map(|&r| match &encoded {
+                Some(encoded) => decode_frame(encoded[r]).map_err(|e| (r, e)),
+                None => Ok(RgbImage {
+                    width: 0,
+                    height: 0,
+                    data: Vec::new(),
+                }),
+            })
             .collect::<Result<Vec<_>, _>>()
             .map_err(|(r, e)| {
                 LeRobotError::new(
@@ -408,6 +454,57 @@ fn read_data_file(
     Ok(ordered)
 }
 
+/// Fills the frames of a `video` feature: episode e's step k shows the frame at
+/// `from_timestamp` + t_k of its video file, frame round(that · fps); each file decoded once.
+fn video_frames(
+    dir: &Path,
+    info: &LeRobotInfo,
+    key: &str,
+    (width, height): (u32, u32),
+    rows: &[EpisodeRow],
+    steps: &mut BTreeMap<usize, Vec<EpisodeStep>>,
+) -> Result<(), LeRobotError> {
+    if info.video_path.as_deref() != Some(VIDEO_PATH_TEMPLATE) {
+        return Err(LeRobotError::new(
+            &dir.join(INFO_PATH),
+            format!(
+                "video_path is {:?}, not LeRobot's `{VIDEO_PATH_TEMPLATE}`",
+                info.video_path
+            ),
+            "convert the dataset to LeRobot's v3.0 layout with LeRobot",
+        ));
+    }
+    let fps = f64::from(info.fps);
+    let frame_of =
+        |from: f64, step: &EpisodeStep| ((from + step.time_ns as f64 / 1e9) * fps).round() as usize;
+    let mut by_file: BTreeMap<(usize, usize), BTreeSet<usize>> = BTreeMap::new();
+    for (e, row) in rows.iter().enumerate() {
+        let (file, from) = row.video.expect("video rows carry their file");
+        let wanted = by_file.entry(file).or_default();
+        wanted.extend(
+            steps
+                .get(&e)
+                .into_iter()
+                .flatten()
+                .map(|s| frame_of(from, s)),
+        );
+    }
+    for (&(chunk, file), wanted) in &by_file {
+        let path = dir.join(format!("videos/{key}/chunk-{chunk:03}/file-{file:03}.mp4"));
+        let frames = decode_video_frames(&path, wanted, width, height)?;
+        for (e, row) in rows.iter().enumerate() {
+            let (row_file, from) = row.video.expect("video rows carry their file");
+            if row_file != (chunk, file) {
+                continue;
+            }
+            for step in steps.get_mut(&e).into_iter().flatten() {
+                step.image = frames[&frame_of(from, step)].clone();
+            }
+        }
+    }
+    Ok(())
+}
+
 /// The episode rows to read: the first `limit` (all when `None`).
 fn take_rows(dir: &Path, rows: usize, limit: Option<usize>) -> Result<usize, LeRobotError> {
     match limit {
@@ -453,10 +550,11 @@ pub fn read_lerobot_dataset(dir: &Path, limit: Option<usize>) -> Result<LeRobotR
     let image = image_feature(&extra.camera_name);
     let state_width = feature(dir, &info, STATE, FLOATS, None, EXPORT_FIX)?.len();
     let mapping = FeatureMapping::gra_layout(&extra.camera_name, state_width);
-    let layout = Layout::new(dir, &info, &mapping, state_width.max(1) - 1, EXPORT_FIX)?;
+    let joints = state_width.max(1) - 1;
+    let layout = Layout::new(dir, &info, &mapping, joints, &["image"], EXPORT_FIX)?;
     debug_assert_eq!(mapping.image, image);
     let tasks = read_tasks(dir)?;
-    let rows = read_episode_rows(dir, &tasks)?;
+    let rows = read_episode_rows(dir, &tasks, None)?;
     if rows.len() != extra.episode.len() || rows.len() != info.total_episodes {
         return Err(LeRobotError::new(
             &extra_path,
@@ -576,12 +674,23 @@ pub fn read_mapped_lerobot_dataset(
             "connect the URDF of the robot that recorded the dataset, or fix `joints`",
         ));
     }
-    let layout = Layout::new(dir, &info, mapping, joints, MAPPING_FIX)?;
+    let layout = Layout::new(
+        dir,
+        &info,
+        mapping,
+        joints,
+        &["image", "video"],
+        MAPPING_FIX,
+    )?;
     let tasks = read_tasks(dir)?;
-    let rows = read_episode_rows(dir, &tasks)?;
+    let video_key = layout.video.map(|_| mapping.image.as_str());
+    let rows = read_episode_rows(dir, &tasks, video_key)?;
     let take = take_rows(dir, rows.len(), limit)?;
     let control_hz = f64::from(info.fps);
     let mut steps = read_steps(dir, &rows, take, &layout, control_hz)?;
+    if let Some(size) = layout.video {
+        video_frames(dir, &info, &mapping.image, size, &rows[..take], &mut steps)?;
+    }
     let (width, height) = (setup.camera.width, setup.camera.height);
     let mut episodes = Vec::with_capacity(take);
     for (e, row) in rows.into_iter().enumerate().take(take) {

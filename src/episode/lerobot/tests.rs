@@ -428,20 +428,97 @@ fn a_mapping_that_does_not_fit_the_dataset_is_refused_with_the_fix() {
     );
 }
 
+/// Every file of `from` copied under `to`, but those for which `skip` holds.
+fn copy_tree(from: &Path, to: &Path, skip: impl Fn(&Path) -> bool) {
+    for (relative, bytes) in files(from) {
+        if skip(&relative) {
+            continue;
+        }
+        std::fs::create_dir_all(to.join(&relative).parent().unwrap()).unwrap();
+        std::fs::write(to.join(&relative), bytes).unwrap();
+    }
+}
+
 #[test]
-fn a_video_feature_is_refused_naming_the_feature() {
+fn a_video_feature_without_its_file_or_in_gra_repros_layout_is_refused_with_the_fix() {
+    let video_fixture =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/lerobot_foreign_video");
     let dir = tempfile::tempdir().unwrap();
-    let fixture = foreign_fixture();
-    let text = std::fs::read_to_string(fixture.join(INFO_PATH)).unwrap();
-    let text = text.replacen("\"dtype\": \"image\"", "\"dtype\": \"video\"", 1);
-    std::fs::create_dir_all(dir.path().join("meta")).unwrap();
-    std::fs::write(dir.path().join(INFO_PATH), text).unwrap();
+    copy_tree(&video_fixture, dir.path(), |p| p.starts_with("videos"));
     let error = read_mapped(dir.path(), &droid_mapping(), true, None).unwrap_err();
     assert!(
         error
-            .detail
-            .contains("`observation.images.front` is a `video`"),
+            .file
+            .ends_with("videos/observation.images.front/chunk-000/file-000.mp4"),
         "{error}"
     );
-    assert!(error.fix.contains("use_videos=False"), "{error}");
+    assert!(error.fix.contains("`videos/` included"), "{error}");
+    // gra-repro's own layout holds images: a video there is not its layout.
+    let export_dir = tempfile::tempdir().unwrap();
+    export(
+        export_dir.path(),
+        &episodes(1, 6),
+        &ExportOptions::default(),
+    );
+    let info = export_dir.path().join(INFO_PATH);
+    let text = std::fs::read_to_string(&info).unwrap();
+    std::fs::write(&info, text.replacen("\"image\"", "\"video\"", 1)).unwrap();
+    let error = read_lerobot_dataset(export_dir.path(), None).unwrap_err();
+    assert!(error.detail.contains("is a `video`"), "{error}");
+    assert!(error.fix.contains("`features` mapping"), "{error}");
+}
+
+/// Whether `ffmpeg` runs; CI (`GRA_REPRO_FFMPEG_TESTS=1`) makes its absence a failure.
+fn ffmpeg_ready() -> bool {
+    let found = std::process::Command::new("ffmpeg")
+        .arg("-version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !found {
+        assert!(
+            std::env::var("GRA_REPRO_FFMPEG_TESTS").as_deref() != Ok("1"),
+            "GRA_REPRO_FFMPEG_TESTS=1 but ffmpeg does not run"
+        );
+        eprintln!("skipped: ffmpeg is not installed");
+    }
+    found
+}
+
+#[test]
+fn a_video_dataset_lerobot_wrote_reads_as_its_image_twin() {
+    if !ffmpeg_ready() {
+        return;
+    }
+    let video_fixture =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/lerobot_foreign_video");
+    let from_video = read_mapped(&video_fixture, &droid_mapping(), true, None).unwrap();
+    let from_images = read_mapped(&foreign_fixture(), &droid_mapping(), true, None).unwrap();
+    assert_eq!(from_video.len(), from_images.len());
+    let mut worst = 0.0f64;
+    for (v, i) in from_video.iter().zip(&from_images) {
+        assert_eq!(v.meta, i.meta);
+        assert_eq!(v.steps.len(), i.steps.len());
+        for (sv, si) in v.steps.iter().zip(&i.steps) {
+            // Everything but the frame is the same; the frame is the AV1 (crf 30) copy.
+            assert_eq!(
+                (sv.time_ns, &sv.joint_positions_rad),
+                (si.time_ns, &si.joint_positions_rad)
+            );
+            assert_eq!(
+                (sv.ee_pose, sv.gripper_width_m, sv.action),
+                (si.ee_pose, si.gripper_width_m, si.action)
+            );
+            assert_eq!((sv.image.width, sv.image.height), (64, 48));
+            let error: f64 = (sv.image.data.iter().zip(&si.image.data))
+                .map(|(&a, &b)| f64::from(a.abs_diff(b)))
+                .sum::<f64>()
+                / sv.image.data.len() as f64;
+            worst = worst.max(error);
+        }
+    }
+    eprintln!("worst mean absolute frame error {worst:.2}");
+    assert!(worst < 20.0, "worst mean absolute error {worst}");
+    // The same frames again: the decode is deterministic.
+    let again = read_mapped(&video_fixture, &droid_mapping(), true, Some(1)).unwrap();
+    assert_eq!(again, from_video[..1]);
 }
