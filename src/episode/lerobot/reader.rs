@@ -1,6 +1,6 @@
 //! Reads a LeRobot v3.0 dataset into episodes: one written by [`super::write_lerobot_dataset`]
-//! back into the episodes it came from ([`read_lerobot_dataset`]), or any dataset with image
-//! features through a [`FeatureMapping`] and the recipe's camera and robot
+//! back into the episodes it came from ([`read_lerobot_dataset`]), or any dataset (image or
+//! video features) through a [`FeatureMapping`] and the recipe's camera and robot
 //! ([`read_mapped_lerobot_dataset`]). Steps: `meta/info.json` (the version and the features),
 //! `meta/gra_repro.toml` (what LeRobot has no field for; gra-repro's datasets only),
 //! `meta/tasks.parquet`, the per-episode rows of `meta/episodes/`, then each data file the
@@ -622,11 +622,11 @@ pub struct MappedSetup<'a> {
 const MAPPING_FIX: &str = "map the dataset's features in the node's `features` (docs/formats.md, \
                            \"LeRobot datasets\")";
 
-/// Reads the first `limit` episodes (all when `None`) of any LeRobot v3.0 dataset with image
-/// features, by `setup.mapping`: the control rate is `fps`, the instruction the episode's
-/// task, the id `episode_NNNNNN`, success true (a dataset of demonstrations). The EE pose comes
-/// from FK of the joints and the actions as the paper's Δa of consecutive EE poses when the
-/// mapping names no such feature.
+/// Reads the first `limit` episodes (all when `None`) of any LeRobot v3.0 dataset, its frames
+/// an image or a video feature (`super::video`), by `setup.mapping`: the control rate is
+/// `fps`, the instruction the episode's task, the id `episode_NNNNNN`, success true (a dataset
+/// of demonstrations). The EE pose comes from FK of the joints and the actions as the paper's
+/// Δa of consecutive EE poses when the mapping names no such feature.
 pub fn read_mapped_lerobot_dataset(
     dir: &Path,
     limit: Option<usize>,

@@ -3,8 +3,8 @@
 //! a `source` node naming its folder) gives the same bytes as `data.real_dataset` on the
 //! episodes it was exported from; its waypoints are projected through input `camera` when
 //! connected, else through the camera it records (`meta/gra_repro.toml`). Any other dataset
-//! with image features is read through the `features` mapping, with input `camera` and, for
-//! the joint count and FK, input `robot`.
+//! (image or video features) is read through the `features` mapping, with input `camera` and,
+//! for the joint count and FK, input `robot`.
 
 use crate::artifact_formats::sources::{camera_from_bytes, robot_from_bytes};
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp};
