@@ -55,12 +55,7 @@ impl CameraCalibration {
     /// by [`Self::from_camera`] comes back bit for bit), or what is wrong: a value that is not
     /// finite, a quaternion off unit norm by more than 1e-6.
     pub fn to_camera_as_stored(&self) -> Result<Camera, String> {
-        let values = [self.fx, self.fy, self.cx, self.cy]
-            .into_iter()
-            .chain(self.distortion)
-            .chain(self.translation_m)
-            .chain(self.rotation_xyzw);
-        if values.into_iter().any(|v| !v.is_finite()) {
+        if !self.all_finite() {
             return Err("holds a value that is not a finite number".into());
         }
         let [x, y, z, w] = self.rotation_xyzw;
@@ -73,32 +68,33 @@ impl CameraCalibration {
             ));
         }
         let [tx, ty, tz] = self.translation_m;
-        Ok(Camera {
-            width: self.width,
-            height: self.height,
-            fx: self.fx,
-            fy: self.fy,
-            cx: self.cx,
-            cy: self.cy,
-            distortion: self.distortion,
-            base_T_camera: Isometry3::from_parts(
-                Translation3::new(tx, ty, tz),
-                UnitQuaternion::new_unchecked(q),
-            ),
-        })
+        let pose = Isometry3::from_parts(
+            Translation3::new(tx, ty, tz),
+            UnitQuaternion::new_unchecked(q),
+        );
+        Ok(self.camera_at(pose))
     }
 
     /// The camera, or `None` when the quaternion is zero or a value is not finite.
     pub fn to_camera(&self) -> Option<Camera> {
-        let values = [self.fx, self.fy, self.cx, self.cy]
+        if !self.all_finite() {
+            return None;
+        }
+        Some(self.camera_at(isometry(self.translation_m, self.rotation_xyzw)?))
+    }
+
+    fn all_finite(&self) -> bool {
+        [self.fx, self.fy, self.cx, self.cy]
             .into_iter()
             .chain(self.distortion)
             .chain(self.translation_m)
-            .chain(self.rotation_xyzw);
-        if values.into_iter().any(|v| !v.is_finite()) {
-            return None;
-        }
-        Some(Camera {
+            .chain(self.rotation_xyzw)
+            .all(f64::is_finite)
+    }
+
+    /// The camera of these intrinsics placed at `pose` (base_T_camera).
+    fn camera_at(&self, pose: Isometry3<f64>) -> Camera {
+        Camera {
             width: self.width,
             height: self.height,
             fx: self.fx,
@@ -106,8 +102,8 @@ impl CameraCalibration {
             cx: self.cx,
             cy: self.cy,
             distortion: self.distortion,
-            base_T_camera: isometry(self.translation_m, self.rotation_xyzw)?,
-        })
+            base_T_camera: pose,
+        }
     }
 }
 

@@ -130,7 +130,7 @@ fn feature<'a>(
             fix,
         ));
     };
-    if feature.dtype == "video" && dtypes == ["image"] {
+    if feature.dtype == "video" && !dtypes.contains(&"video") {
         return Err(LeRobotError::new(
             &path,
             format!("feature `{name}` is a `video` (frames in MP4 files under `videos/`)"),
@@ -477,10 +477,12 @@ fn video_frames(
     let fps = f64::from(info.fps);
     let frame_of =
         |from: f64, step: &EpisodeStep| ((from + step.time_ns as f64 / 1e9) * fps).round() as usize;
-    let mut by_file: BTreeMap<(usize, usize), BTreeSet<usize>> = BTreeMap::new();
+    // Per video file: the frames wanted and the episodes (with their start) that show them.
+    type FileUse = (BTreeSet<usize>, Vec<(usize, f64)>);
+    let mut by_file: BTreeMap<(usize, usize), FileUse> = BTreeMap::new();
     for (e, row) in rows.iter().enumerate() {
         let (file, from) = row.video.expect("video rows carry their file");
-        let wanted = by_file.entry(file).or_default();
+        let (wanted, episodes) = by_file.entry(file).or_default();
         wanted.extend(
             steps
                 .get(&e)
@@ -488,15 +490,12 @@ fn video_frames(
                 .flatten()
                 .map(|s| frame_of(from, s)),
         );
+        episodes.push((e, from));
     }
-    for (&(chunk, file), wanted) in &by_file {
+    for (&(chunk, file), (wanted, episodes)) in &by_file {
         let path = dir.join(format!("videos/{key}/chunk-{chunk:03}/file-{file:03}.mp4"));
         let frames = decode_video_frames(&path, wanted, width, height)?;
-        for (e, row) in rows.iter().enumerate() {
-            let (row_file, from) = row.video.expect("video rows carry their file");
-            if row_file != (chunk, file) {
-                continue;
-            }
+        for &(e, from) in episodes {
             for step in steps.get_mut(&e).into_iter().flatten() {
                 step.image = frames[&frame_of(from, step)].clone();
             }
@@ -547,12 +546,10 @@ pub fn read_lerobot_dataset(dir: &Path, limit: Option<usize>) -> Result<LeRobotR
     let info = read_info(dir)?;
     let extra = read_extra(dir)?;
     let extra_path = dir.join(EXTRA_PATH);
-    let image = image_feature(&extra.camera_name);
     let state_width = feature(dir, &info, STATE, FLOATS, None, EXPORT_FIX)?.len();
     let mapping = FeatureMapping::gra_layout(&extra.camera_name, state_width);
     let joints = state_width.max(1) - 1;
     let layout = Layout::new(dir, &info, &mapping, joints, &["image"], EXPORT_FIX)?;
-    debug_assert_eq!(mapping.image, image);
     let tasks = read_tasks(dir)?;
     let rows = read_episode_rows(dir, &tasks, None)?;
     if rows.len() != extra.episode.len() || rows.len() != info.total_episodes {

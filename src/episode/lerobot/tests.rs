@@ -470,10 +470,7 @@ fn a_video_feature_without_its_file_or_in_gra_repros_layout_is_refused_with_the_
 
 /// Whether `ffmpeg` runs; CI (`GRA_REPRO_FFMPEG_TESTS=1`) makes its absence a failure.
 fn ffmpeg_ready() -> bool {
-    let found = std::process::Command::new("ffmpeg")
-        .arg("-version")
-        .output()
-        .is_ok_and(|o| o.status.success());
+    let found = video::ffmpeg_runs();
     if !found {
         assert!(
             std::env::var("GRA_REPRO_FFMPEG_TESTS").as_deref() != Ok("1"),

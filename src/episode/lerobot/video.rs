@@ -20,6 +20,14 @@ use std::process::{Command, Stdio};
 const FFMPEG_FIX: &str = "install ffmpeg (Debian and Ubuntu: `apt-get install ffmpeg`), or \
                           record the dataset with images (LeRobot's `use_videos=False`)";
 
+/// Whether the `ffmpeg` program runs here (video features need it).
+pub fn ffmpeg_runs() -> bool {
+    Command::new("ffmpeg")
+        .arg("-version")
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
 /// How a stream's YUV values map to RGB.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct ColorModel {
