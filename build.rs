@@ -2,11 +2,14 @@
 //!
 //! An op's fingerprint covers every source file its own file can reach through the crate's
 //! import graph (`src/engine/code_graph.rs`: `use` trees, paths in code, macros and attributes,
-//! `impl` blocks of its types in other files), engine, store and shared op helpers included,
-//! and the data files that code includes (`include_str!`). Comments, doc comments and
-//! test-only code are left out, so formatting or a test edit changes no key, while any edit to
-//! code an op can run does. Written to `$OUT_DIR/fingerprints.rs` as a table from each file of
-//! `src/ops/` (as `file!()` spells it) to the hex digest.
+//! `impl` blocks of its types in other files) short of the infrastructure (`INFRASTRUCTURE`
+//! there: the scheduler, the store, the recipe parser and the command line, which compute no
+//! output), shared op helpers and domain code included, and the data files that code includes
+//! (`include_str!`). Comments, doc comments and test-only code are left out, so formatting or
+//! a test edit changes no key, while any edit to code an op can run to compute its outputs
+//! does. Written to `$OUT_DIR/fingerprints.rs` as a table from each file of `src/ops/` (as
+//! `file!()` spells it) to the hex digest, with the digest of the key-semantics files
+//! (`KEY_SEMANTICS`), which `engine::fingerprint` pins to its version.
 
 use std::collections::BTreeMap;
 use std::fs;
@@ -28,7 +31,16 @@ fn main() {
             .unwrap_or_else(|e| panic!("{key}: cannot read the source file: {e}"));
         sources.insert(key, text);
     }
-    let mut graph = code_graph::CodeGraph::new(&sources).unwrap_or_else(|e| panic!("{e}"));
+    let mut graph = code_graph::CodeGraph::new(&sources)
+        .unwrap_or_else(|e| panic!("{e}"))
+        .with_boundary(code_graph::INFRASTRUCTURE);
+    for file in code_graph::KEY_SEMANTICS {
+        assert!(
+            sources.contains_key(*file),
+            "{file}: listed in KEY_SEMANTICS (src/engine/code_graph.rs) but not a source file; \
+             update the list where the code moved"
+        );
+    }
     for included in graph.included_files() {
         println!("cargo:rerun-if-changed={included}");
         let bytes = fs::read(&included)
@@ -42,6 +54,11 @@ fn main() {
         table.push_str(&format!("    ({file:?}, {:?}),\n", graph.fingerprint(file)));
     }
     table.push_str("];\n");
+    table.push_str("/// blake3 over the reduced code of the key-semantics files, as built.\n");
+    let semantics = graph.digest_of(code_graph::KEY_SEMANTICS.iter().map(|f| f.to_string()));
+    table.push_str(&format!(
+        "pub const KEY_SEMANTICS_CODE: &str = {semantics:?};\n"
+    ));
     let out = std::env::var("OUT_DIR").expect("cargo sets OUT_DIR");
     fs::write(Path::new(&out).join("fingerprints.rs"), table).expect("writable OUT_DIR");
 }

@@ -109,3 +109,31 @@ proptest! {
         prop_assert_ne!(&before["run"], &after["run"]);
     }
 }
+
+/// An exec node's key is its argv, outputs, environment, inputs, the exec op's VERSION and
+/// the engine's key-semantics version, never gra-repro's code: this id is the same for every
+/// build of gra-repro whatever `src/ops/exec.rs` or the sandbox say, and moves only when one
+/// of those versions (or the node's parameters) does. When it fails after a deliberate change
+/// of the exec op's meaning, raise its VERSION and pin the new id here.
+#[test]
+fn an_exec_node_is_keyed_by_its_program_and_versions_not_by_gra_repros_code() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("exec.toml");
+    std::fs::write(
+        &path,
+        "[node.run]\nop = \"exec\"\nargv = [\"echo\", \"x\"]\noutputs = { r = \"r.txt\" }\n",
+    )
+    .unwrap();
+    assert_eq!(
+        ids(&path)["run"],
+        "aa4f2900dceb0852e00708381808ddbe5fb4ec459f0c7e8b1cab7c98d070b253"
+    );
+    assert_eq!(
+        (
+            gra_repro::engine::fingerprint::KEY_SEMANTICS_VERSION,
+            gra_repro::ops::registry().get("exec").unwrap().version()
+        ),
+        (1, 1),
+        "a version moved: pin the new id above"
+    );
+}

@@ -12,8 +12,37 @@
 //! fingerprint is blake3 over the reduced text of every file reachable from its own file. The
 //! graph errs towards more edges (a re-exporting `mod.rs` reaches all it re-exports): an extra
 //! edge costs a rebuild, a missing one a stale cache hit.
+//!
+//! An op's key follows what computes its outputs, not the machinery around it: the files of
+//! [`INFRASTRUCTURE`] (the scheduler, the store, the recipe parser, the command line) are
+//! neither hashed into a fingerprint nor followed, so an edit to them moves no key. The few
+//! parts of that machinery that do decide what a key or an output's bytes are (canonical JSON,
+//! the key's layout, digests, tree manifests, the record format: [`KEY_SEMANTICS`]) are
+//! versioned instead, by one explicit constant (`engine::fingerprint::KEY_SEMANTICS_VERSION`)
+//! that enters every key; a test fails when their code changes and that constant does not.
 
 use std::collections::{BTreeMap, BTreeSet};
+
+/// The crate's infrastructure, by path prefix: in no op's fingerprint, and not followed.
+pub const INFRASTRUCTURE: &[&str] = &[
+    "src/cli/",
+    "src/engine/",
+    "src/main.rs",
+    "src/recipe/",
+    "src/store/",
+];
+
+/// The infrastructure files whose code decides what a key or an output's bytes are; their
+/// reduced text is pinned, with the version that enters every key, by
+/// `engine::fingerprint::KEY_SEMANTICS`.
+pub const KEY_SEMANTICS: &[&str] = &[
+    "src/engine/canonical.rs",
+    "src/engine/key.rs",
+    "src/store/canonical_json.rs",
+    "src/store/digest.rs",
+    "src/store/node_record.rs",
+    "src/store/tree.rs",
+];
 
 use proc_macro2::{TokenStream, TokenTree};
 use quote::ToTokens;
@@ -32,6 +61,8 @@ pub struct CodeGraph {
     edges: BTreeMap<String, BTreeSet<String>>,
     /// The bytes of included data files (`include_str!`), set by the caller.
     data: BTreeMap<String, Vec<u8>>,
+    /// Path prefixes no fingerprint enters ([`INFRASTRUCTURE`] for the crate's own).
+    boundary: Vec<String>,
 }
 
 #[derive(Clone, Debug)]
@@ -68,7 +99,23 @@ impl CodeGraph {
         let module = module_of(path).ok_or_else(|| format!("{path}: not under src/"))?;
         let mut files = self.files.clone();
         files.insert(path.to_string(), parse(path, module, text)?);
-        Ok(Self::link(files))
+        let mut graph = Self::link(files);
+        graph.data = self.data.clone();
+        graph.boundary = self.boundary.clone();
+        Ok(graph)
+    }
+
+    /// The graph with fingerprints stopping at files under these path prefixes: such a file
+    /// is neither hashed nor followed (unless it is the root itself).
+    pub fn with_boundary(mut self, prefixes: &[&str]) -> Self {
+        self.boundary = prefixes.iter().map(|p| p.to_string()).collect();
+        self
+    }
+
+    fn outside(&self, file: &str) -> bool {
+        self.boundary
+            .iter()
+            .any(|prefix| file.starts_with(prefix.as_str()))
     }
 
     fn link(files: BTreeMap<String, Parsed>) -> Self {
@@ -99,6 +146,7 @@ impl CodeGraph {
             test_only,
             edges: BTreeMap::new(),
             data: BTreeMap::new(),
+            boundary: Vec::new(),
         };
         let mut edges: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
         for (path, parsed) in &graph.files {
@@ -138,12 +186,16 @@ impl CodeGraph {
         self.data.insert(path.to_string(), bytes);
     }
 
-    /// Every file reachable from `root` (itself included), test-only files excepted.
+    /// Every file reachable from `root` (itself included), test-only files and files beyond
+    /// the boundary excepted.
     pub fn reachable(&self, root: &str) -> BTreeSet<String> {
         let mut seen = BTreeSet::new();
         let mut stack = vec![root.to_string()];
         while let Some(file) = stack.pop() {
-            if self.test_only.contains(&file) || !seen.insert(file.clone()) {
+            if self.test_only.contains(&file)
+                || (file != root && self.outside(&file))
+                || !seen.insert(file.clone())
+            {
                 continue;
             }
             if let Some(targets) = self.edges.get(&file) {
@@ -155,8 +207,15 @@ impl CodeGraph {
 
     /// blake3 over the path and reduced text of every file reachable from `root`, in path order.
     pub fn fingerprint(&self, root: &str) -> String {
+        self.digest_of(self.reachable(root))
+    }
+
+    /// blake3 over the path and reduced text of each of `files` (and the data they include),
+    /// in path order, following no edge: the pin of [`KEY_SEMANTICS`].
+    pub fn digest_of(&self, files: impl IntoIterator<Item = String>) -> String {
+        let files: BTreeSet<String> = files.into_iter().collect();
         let mut hasher = blake3::Hasher::new();
-        for file in self.reachable(root) {
+        for file in files {
             let Some(parsed) = self.files.get(&file) else {
                 continue;
             };
@@ -188,11 +247,33 @@ impl CodeGraph {
 
     /// The file of the longest module prefix of `named` (a path written in `module` of the
     /// file `parsed`), or `None` for a path outside the crate.
+    /// A name a module re-exports (`pub use a::B;` in it) leads to the file that defines it,
+    /// not to the re-exporting file, which would reach everything it re-exports.
     fn file_of(&self, parsed: &Parsed, module: &[String], named: &[String]) -> Option<String> {
-        let absolute = self.resolve(parsed, module, named, 0)?;
-        (0..=absolute.len())
-            .rev()
-            .find_map(|n| self.modules.get(&absolute[..n]).cloned())
+        let mut absolute = self.resolve(parsed, module, named, 0)?;
+        let mut file = None;
+        for _ in 0..8 {
+            let n = (0..=absolute.len())
+                .rev()
+                .find(|&n| self.modules.contains_key(&absolute[..n]))?;
+            let holder_file = self.modules[&absolute[..n]].clone();
+            let holder_module = &absolute[..n];
+            let re_exported = absolute.get(n).and_then(|name| {
+                let holder = self.files.get(&holder_file)?;
+                let target = holder
+                    .aliases
+                    .get(&(holder_module.to_vec(), name.clone()))?;
+                let mut next = self.resolve(holder, holder_module, target, 0)?;
+                next.extend(absolute[n + 1..].iter().cloned());
+                (next != absolute).then_some(next)
+            });
+            file = Some(holder_file);
+            match re_exported {
+                Some(next) => absolute = next,
+                None => break,
+            }
+        }
+        file
     }
 
     fn resolve(
@@ -508,6 +589,9 @@ impl<'ast> Visit<'ast> for Collect {
             self.use_tree(&item.tree, Vec::new());
         }
     }
+    /// `pub(super)`, `pub(in crate::a)`: a visibility names who may see an item, not code it
+    /// runs.
+    fn visit_visibility(&mut self, _: &'ast syn::Visibility) {}
     fn visit_path(&mut self, path: &'ast syn::Path) {
         if path.leading_colon.is_none() {
             self.refs.push((self.module.clone(), path_segments(path)));

@@ -1,8 +1,9 @@
-//! Node keys: blake3 over the canonical JSON of (op, op version, code fingerprint, key
-//! parameters, the content digest of every input). A rebuilt input with identical bytes
-//! leaves every downstream key as it was (early cutoff).
+//! Node keys: blake3 over the canonical JSON of (the engine's key-semantics version, op, op
+//! version, code fingerprint, key parameters, the content digest of every input). A rebuilt
+//! input with identical bytes leaves every downstream key as it was (early cutoff).
 
 use super::canonical::write_str;
+use super::fingerprint::KEY_SEMANTICS_VERSION;
 use super::graph::GraphNode;
 use crate::store::{Digest, hash_bytes};
 use serde::Serialize;
@@ -18,7 +19,8 @@ pub fn node_key(node: &GraphNode, inputs: &BTreeMap<String, Digest>) -> Digest {
     )
 }
 
-/// blake3 over the canonical JSON of `{fingerprint, inputs, op, op_version, params}`, the
+/// blake3 over the canonical JSON of `{engine, fingerprint, inputs, op, op_version, params}`
+/// (`engine`: [`super::fingerprint::KEY_SEMANTICS_VERSION`]), the
 /// inputs given in name order: byte for byte what [`super::canonical::canonical_json`] makes
 /// of that object, written directly from the node's canonical parameters (computed once per
 /// node) instead of building and sorting a JSON value for every hash. Used for keys and for
@@ -29,7 +31,9 @@ pub(super) fn identity_digest<'a, V: Serialize>(
 ) -> Digest {
     let params = node.params_canonical();
     let mut out = Vec::with_capacity(params.len() + 256);
-    out.extend_from_slice(b"{\"fingerprint\":");
+    out.extend_from_slice(
+        format!("{{\"engine\":{KEY_SEMANTICS_VERSION},\"fingerprint\":").as_bytes(),
+    );
     write_str(node.fingerprint, &mut out);
     out.extend_from_slice(b",\"inputs\":{");
     for (i, (name, value)) in inputs.enumerate() {
@@ -80,6 +84,7 @@ mod tests {
             ("a".to_string(), hash_bytes(b"2")),
         ]);
         let expected_key = serde_json::json!({
+            "engine": KEY_SEMANTICS_VERSION,
             "op": node.op,
             "op_version": node.op_version,
             "fingerprint": node.fingerprint,
@@ -91,6 +96,7 @@ mod tests {
             hash_bytes(canonical_json(&expected_key).as_bytes())
         );
         let expected_id = serde_json::json!({
+            "engine": KEY_SEMANTICS_VERSION,
             "op": node.op,
             "op_version": node.op_version,
             "fingerprint": node.fingerprint,

@@ -103,6 +103,9 @@ pub struct Tolerance {
 
 pub struct Exec;
 
+/// The fingerprint of every exec node: fixed (see [`Exec::fingerprint`]).
+pub const EXEC_FINGERPRINT: &str = "exec: keyed by argv, inputs, environment and VERSION";
+
 impl TypedOp for Exec {
     type Params = ExecParams;
     const NAME: &'static str = "exec";
@@ -110,8 +113,11 @@ impl TypedOp for Exec {
     const SUMMARY: &'static str =
         "runs a local program (argv, no shell) with inputs read-only and declared outputs";
 
+    /// Not gra-repro's code: an exec node's outputs are its program's, so its key is the
+    /// argv, the inputs, the environment's digests and [`Self::VERSION`] (the meaning of
+    /// those parameters), and an edit to this file or the sandbox moves no exec key.
     fn fingerprint() -> &'static str {
-        crate::code_fingerprint!()
+        EXEC_FINGERPRINT
     }
 
     /// One core and 2 GiB; on a cluster the wall time covers `timeout_s` and a minute to

@@ -6,6 +6,7 @@ pub mod diag;
 pub mod eval;
 pub mod exec;
 pub mod geometry;
+pub mod idm_tree;
 pub mod model_tree;
 pub mod plan_checks;
 pub mod reduce_success;

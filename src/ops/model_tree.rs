@@ -6,17 +6,16 @@
 //! A model tree holds `model.safetensors` (the checkpoint: weights plus the configuration and
 //! vocabulary in its metadata, the authoritative copy), `config.json` and `vocab.json` (readable
 //! copies), `action_stats.json` when the statistics of the actions it predicts are known, and
-//! `training.json` (what produced it). An IDM tree holds `idm.safetensors`, `action_stats.json`
-//! and `training.json`.
+//! `training.json` (what produced it). The IDM's tree is `idm_tree.rs`'s (apart, so that the ops
+//! that read a policy model do not reach the IDM's code).
 
 use crate::engine::op::OpError;
 use crate::engine::run_context::RunContext;
 use crate::episode::{ActionStats, TrainingDataset};
-use crate::policy::{IdmModel, PolicyModel, Progress, TrainReport};
+use crate::policy::{PolicyModel, Progress, TrainReport};
 use std::path::{Path, PathBuf};
 
 pub const MODEL_FILE: &str = "model.safetensors";
-pub const IDM_FILE: &str = "idm.safetensors";
 pub const STATS_FILE: &str = "action_stats.json";
 pub const TRAINING_FILE: &str = "training.json";
 
@@ -50,14 +49,14 @@ pub fn stats_or(
     })
 }
 
-fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), OpError> {
+pub(super) fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), OpError> {
     let value = serde_json::to_value(value).map_err(|e| OpError::new(e.to_string()))?;
     let text = crate::engine::canonical::canonical_pretty(&value);
     std::fs::write(path, text)
         .map_err(|e| OpError::new(format!("cannot write {}: {e}", path.display())))
 }
 
-fn new_tree_dir(ctx: &RunContext<'_>, output: &str) -> Result<PathBuf, OpError> {
+pub(super) fn new_tree_dir(ctx: &RunContext<'_>, output: &str) -> Result<PathBuf, OpError> {
     let dir = ctx.work_dir().join(format!("out-{output}"));
     std::fs::create_dir_all(&dir)
         .map_err(|e| OpError::new(format!("cannot create {}: {e}", dir.display())))?;
@@ -86,7 +85,7 @@ pub fn put_model(
     Ok(())
 }
 
-fn materialize(ctx: &RunContext<'_>, input: &str) -> Result<PathBuf, OpError> {
+pub(super) fn materialize(ctx: &RunContext<'_>, input: &str) -> Result<PathBuf, OpError> {
     if !ctx.input_is_tree(input)? {
         return Err(
             OpError::new(format!("input `{input}` is a file, not a model tree"))
@@ -98,7 +97,7 @@ fn materialize(ctx: &RunContext<'_>, input: &str) -> Result<PathBuf, OpError> {
     Ok(dir)
 }
 
-fn read_tree_stats(dir: &Path, input: &str) -> Result<Option<ActionStats>, OpError> {
+pub(super) fn read_tree_stats(dir: &Path, input: &str) -> Result<Option<ActionStats>, OpError> {
     let path = dir.join(STATS_FILE);
     if !path.exists() {
         return Ok(None);
@@ -123,38 +122,6 @@ pub fn read_model(
     let model = PolicyModel::from_safetensors(&bytes)
         .map_err(|e| OpError::new(format!("input `{input}`: {e}")))?;
     Ok((model, read_tree_stats(&dir, input)?))
-}
-
-/// Writes an IDM tree.
-pub fn put_idm(
-    ctx: &mut RunContext<'_>,
-    output: &str,
-    idm: &IdmModel,
-    stats: &ActionStats,
-    training: &serde_json::Value,
-) -> Result<(), OpError> {
-    let dir = new_tree_dir(ctx, output)?;
-    std::fs::write(dir.join(IDM_FILE), idm.to_safetensors()?)
-        .map_err(|e| OpError::new(format!("cannot write the IDM checkpoint: {e}")))?;
-    write_json(&dir.join(STATS_FILE), stats)?;
-    write_json(&dir.join(TRAINING_FILE), training)?;
-    ctx.put_output_dir(output, &dir)?;
-    Ok(())
-}
-
-/// An IDM tree input.
-pub fn read_idm(
-    ctx: &RunContext<'_>,
-    input: &str,
-) -> Result<(IdmModel, Option<ActionStats>), OpError> {
-    let dir = materialize(ctx, input)?;
-    let bytes = std::fs::read(dir.join(IDM_FILE)).map_err(|e| {
-        OpError::new(format!("input `{input}` has no {IDM_FILE}: {e}"))
-            .with_hint("connect the `idm` output of train.idm")
-    })?;
-    let idm = IdmModel::from_safetensors(&bytes)
-        .map_err(|e| OpError::new(format!("input `{input}`: {e}")))?;
-    Ok((idm, read_tree_stats(&dir, input)?))
 }
 
 /// Forwards the training loop's per-step progress (step, loss terms) to the display.

@@ -3,18 +3,12 @@
 //! 7-dim action between them. Trained on real episodes with an 80/20 episode-level split
 //! (AdamW 1e-3, batch 64, a number of epochs, L1 loss), then applied to generated frames to
 //! pseudo-label them. Owns a copy of the encoder and the MLP; checkpoints as safetensors with the
-//! encoder's tensors under `encoder.` and the MLP's under `idm.`.
-
-use rand::seq::SliceRandom;
-use schemars::JsonSchema;
-use serde::{Deserialize, Serialize};
+//! encoder's tensors under `encoder.` and the MLP's under `idm.`. Its training is
+//! `idm_training.rs` (apart, so that pseudo-labelling does not reach the training code).
 
 use super::error::{PolicyError, Result};
 use super::model::{FeatureSource, PolicyModel};
-use super::optimizer::OptimizerConfig;
-use super::probe::evaluate;
-use super::regressor::{FeatureRegressor, RegressionLoss, RegressorFit, split_rng};
-use super::train_loop::{Progress, TrainReport};
+use super::regressor::FeatureRegressor;
 use crate::image::RgbImage;
 
 /// A run of consecutive frames of one real episode for the IDM: the frames and the normalized
@@ -29,95 +23,17 @@ pub struct IdmEpisode {
     pub actions: Vec<[f32; 7]>,
 }
 
-/// IDM parameters. Defaults: the paper's appendix (AdamW 1e-3 constant, batch 64, 80/20 split)
-/// with 30 epochs.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(deny_unknown_fields, default)]
-pub struct IdmConfig {
-    /// Hidden width of the 4-layer MLP. Default 256.
-    pub hidden: usize,
-    /// Default 30 (paper: 30).
-    pub epochs: usize,
-    /// Default 64 (paper: 64).
-    pub batch_size: usize,
-    pub optimizer: OptimizerConfig,
-    /// Fraction of episodes held out for validation. Default 0.2.
-    pub validation_fraction: f64,
-    /// Seed of the split, the initial weights and the batch order. Default 0.
-    pub seed: u64,
-    /// Which frozen features of a frame the MLP reads. Default `backbone` (the mean-pooled
-    /// tokens of φ_v, as the paper's frozen SigLIP encoder).
-    pub features: FeatureSource,
-}
-
-impl Default for IdmConfig {
-    fn default() -> Self {
-        Self {
-            hidden: 256,
-            epochs: 30,
-            batch_size: 64,
-            optimizer: OptimizerConfig {
-                lr: 1e-3,
-                warmup_fraction: 0.0,
-                min_lr_ratio: 1.0,
-                ..OptimizerConfig::default()
-            },
-            validation_fraction: 0.2,
-            seed: 0,
-            features: FeatureSource::Backbone,
-        }
-    }
-}
-
-impl IdmConfig {
-    /// Checks the sizes, the split and the optimiser; an error names the field.
-    pub fn validate(&self) -> Result<()> {
-        let at_least_one = [
-            ("hidden", self.hidden),
-            ("epochs", self.epochs),
-            ("batch_size", self.batch_size),
-        ];
-        for (field, value) in at_least_one {
-            if value == 0 {
-                return Err(PolicyError::InvalidConfig {
-                    field,
-                    message: "must be at least 1".into(),
-                });
-            }
-        }
-        if !(self.validation_fraction > 0.0 && self.validation_fraction < 1.0) {
-            return Err(PolicyError::InvalidConfig {
-                field: "validation_fraction",
-                message: format!("{} is not in (0, 1)", self.validation_fraction),
-            });
-        }
-        self.optimizer.validate_as_field()
-    }
-}
-
 /// A trained IDM.
 #[derive(Clone, Debug)]
 pub struct IdmModel {
-    encoder: PolicyModel,
-    mlp: FeatureRegressor,
-    hidden: usize,
-    features: FeatureSource,
-}
-
-/// What training measured.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct IdmReport {
-    pub train: TrainReport,
-    /// Indices of the source episodes held out (`IdmEpisode::episode`).
-    pub validation_episodes: Vec<u32>,
-    /// Mean L1 on the held-out transitions, normalized units.
-    pub validation_l1: f64,
-    /// Mean L1 of predicting the training mean on the held-out transitions (the floor to beat).
-    pub validation_l1_of_mean: f64,
+    pub(super) encoder: PolicyModel,
+    pub(super) mlp: FeatureRegressor,
+    pub(super) hidden: usize,
+    pub(super) features: FeatureSource,
 }
 
 /// Features of every consecutive pair of `frames`: [f(I_t), f(I_{t+1})].
-fn pair_features(
+pub(super) fn pair_features(
     encoder: &PolicyModel,
     frames: &[RgbImage],
     source: FeatureSource,
@@ -130,107 +46,12 @@ fn pair_features(
         .collect())
 }
 
-fn mlp_dims(encoder: &PolicyModel, hidden: usize, source: FeatureSource) -> [usize; 5] {
+pub(super) fn mlp_dims(encoder: &PolicyModel, hidden: usize, source: FeatureSource) -> [usize; 5] {
     let width = match source {
         FeatureSource::Backbone => encoder.config().vision_width,
         FeatureSource::Projected => encoder.config().lm_width,
     };
     [2 * width, hidden, hidden, hidden, 7]
-}
-
-/// Trains an IDM on `episodes` with the frozen `encoder`.
-pub fn train_idm(
-    encoder: &PolicyModel,
-    episodes: &[IdmEpisode],
-    config: &IdmConfig,
-    progress: &mut dyn FnMut(&Progress<'_>),
-) -> Result<(IdmModel, IdmReport)> {
-    config.validate()?;
-    for (i, episode) in episodes.iter().enumerate() {
-        if episode.frames.len() < 2 || episode.actions.len() + 1 != episode.frames.len() {
-            return Err(PolicyError::Target {
-                sample: i,
-                field: "actions",
-                message: format!(
-                    "episode has {} frames and {} actions; it needs at least 2 frames and one \
-                     action between each consecutive pair",
-                    episode.frames.len(),
-                    episode.actions.len()
-                ),
-            });
-        }
-    }
-    let mut sources: Vec<u32> = episodes.iter().map(|e| e.episode).collect();
-    sources.sort_unstable();
-    sources.dedup();
-    let validation_count = (config.validation_fraction * sources.len() as f64).round() as usize;
-    if sources.len() < 2 || validation_count == 0 || validation_count >= sources.len() {
-        return Err(PolicyError::Dataset {
-            name: "idm episodes",
-            message: format!(
-                "{} episodes cannot be split {}/{} by episode; give at least 2 and a fraction \
-                 that leaves both sides non-empty",
-                sources.len(),
-                1.0 - config.validation_fraction,
-                config.validation_fraction
-            ),
-        });
-    }
-    let mut order = sources;
-    order.shuffle(&mut split_rng(config.seed));
-    let mut validation_episodes = order[..validation_count].to_vec();
-    validation_episodes.sort_unstable();
-    let (mut train_x, mut train_y, mut val_x, mut val_y) = (vec![], vec![], vec![], vec![]);
-    for episode in episodes {
-        let features = pair_features(encoder, &episode.frames, config.features)?;
-        let held_out = validation_episodes.binary_search(&episode.episode).is_ok();
-        for (x, y) in features.into_iter().zip(&episode.actions) {
-            if held_out {
-                val_x.push(x);
-                val_y.push(y.to_vec());
-            } else {
-                train_x.push(x);
-                train_y.push(y.to_vec());
-            }
-        }
-    }
-    let steps_per_epoch = train_x.len().div_ceil(config.batch_size.max(1));
-    let dims = mlp_dims(encoder, config.hidden, config.features);
-    let fit = RegressorFit {
-        dims: &dims,
-        dropout: 0.0,
-        optimizer: config.optimizer.clone(),
-        steps: config.epochs * steps_per_epoch,
-        batch_size: config.batch_size,
-        seed: config.seed,
-        loss: RegressionLoss::L1,
-        prefix: "idm",
-    };
-    let (mlp, train) = FeatureRegressor::fit(&train_x, &train_y, &fit, progress)?;
-    let validation_l1 = evaluate(mlp.predict(&val_x)?, &val_y).l1;
-    let mut mean = vec![0.0f32; 7];
-    for y in &train_y {
-        for d in 0..7 {
-            mean[d] += y[d] / train_y.len() as f32;
-        }
-    }
-    let validation_l1_of_mean = evaluate(vec![mean; val_y.len()], &val_y).l1;
-    let mut encoder = encoder.deep_clone()?;
-    encoder.store_mut().freeze_all();
-    Ok((
-        IdmModel {
-            encoder,
-            mlp,
-            hidden: config.hidden,
-            features: config.features,
-        },
-        IdmReport {
-            train,
-            validation_episodes,
-            validation_l1,
-            validation_l1_of_mean,
-        },
-    ))
 }
 
 impl IdmModel {

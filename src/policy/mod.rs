@@ -20,6 +20,7 @@ mod dataset_adapter;
 mod error;
 mod finetune;
 mod idm;
+mod idm_training;
 mod kernels;
 mod linear;
 mod losses;
@@ -32,6 +33,7 @@ mod params;
 mod pretrain;
 mod probe;
 mod regressor;
+mod regressor_fit;
 mod sample;
 mod tokenizer;
 mod train_loop;
@@ -55,7 +57,8 @@ pub use error::{PolicyError, Result};
 pub use finetune::{
     BcConfig, DEFAULT_SYNTHETIC_FRACTION, Stage2Config, Threads, bc, stage1, stage2,
 };
-pub use idm::{IdmConfig, IdmEpisode, IdmModel, IdmReport, train_idm};
+pub use idm::{IdmEpisode, IdmModel};
+pub use idm_training::{IdmConfig, IdmReport, train_idm};
 pub use model::{FeatureSource, InputBatch, PolicyModel};
 pub use optimizer::OptimizerConfig;
 pub use params::ParamStore;

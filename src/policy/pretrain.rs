@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use super::config::ModelConfig;
 use super::error::{PolicyError, Result};
 use super::linear::Linear;
+use super::losses::masked_l1;
 use super::model::{PolicyModel, groups};
 use super::params::Init;
 use super::sample::{BatchSampler, check_image};
@@ -131,11 +132,12 @@ pub fn pretrain(
                 (embedded.broadcast_mul(&(1.0 - &mask)?)? + mask.broadcast_mul(&token)?)?;
             let visual = model.backbone_from_embedded(&embedded)?;
             let reconstruction = decoder.forward(model.store(), &visual, 0.0)?;
-            let error = (reconstruction - &inputs.patches)?
-                .abs()?
-                .broadcast_mul(&mask)?
-                .sum_all()?;
-            let loss = (error / (batch.len() * masked * values) as f64)?;
+            let loss = masked_l1(
+                &reconstruction,
+                &inputs.patches,
+                &mask,
+                batch.len() * masked * values,
+            )?;
             Ok((loss.clone(), vec![("reconstruction_l1", loss)]))
         },
         progress,

@@ -9,7 +9,8 @@ use serde::{Deserialize, Serialize};
 
 use super::error::{PolicyError, Result};
 use super::optimizer::OptimizerConfig;
-use super::regressor::{FeatureRegressor, RegressionLoss, RegressorFit};
+use super::regressor::{RegressionLoss, RegressorFit};
+use super::regressor_fit::fit;
 
 /// Probe parameters. Defaults: the paper's architecture and optimiser; 500 steps (paper: 5 K).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -83,7 +84,7 @@ pub fn train_probe(
         ..OptimizerConfig::default()
     };
     let dims = [x0.len(), config.hidden, y0.len()];
-    let fit = RegressorFit {
+    let regressor = RegressorFit {
         dims: &dims,
         dropout: config.dropout,
         optimizer,
@@ -93,7 +94,7 @@ pub fn train_probe(
         loss: RegressionLoss::L1,
         prefix: "probe",
     };
-    let (probe, _) = FeatureRegressor::fit(train_x, train_y, &fit, &mut |_| {})?;
+    let (probe, _) = fit(train_x, train_y, &regressor, &mut |_| {})?;
     let predictions = probe.predict(val_x)?;
     Ok(evaluate(predictions, val_y))
 }

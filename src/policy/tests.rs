@@ -9,8 +9,9 @@ use rand_chacha::ChaCha8Rng;
 
 use super::test_data::{INSTRUCTIONS, dataset, idm_episodes};
 use super::*;
-use crate::policy::losses::{l1, matrix, squared_l2};
+use crate::policy::losses::{l1, squared_l2};
 use crate::policy::mode::Mode;
+use crate::policy::regressor::matrix;
 
 fn tokenizer() -> Tokenizer {
     Tokenizer::from_instructions(INSTRUCTIONS, ModelConfig::default().max_vocabulary).unwrap()

@@ -147,7 +147,9 @@ fn this_crate() -> CodeGraph {
             }
         }
     }
-    CodeGraph::new(&sources).unwrap()
+    CodeGraph::new(&sources)
+        .unwrap()
+        .with_boundary(INFRASTRUCTURE)
 }
 
 /// Every op's fingerprint moves with an edit to each file it reaches and with no other: the
@@ -195,7 +197,6 @@ fn in_this_crate_each_op_moves_with_exactly_the_files_it_reaches() {
     for needed in [
         "src/ops/model_tree.rs",
         "src/ops/train/mod.rs",
-        "src/engine/run_context.rs",
         "src/policy/train_loop.rs",
         "src/policy/kernels/linear.rs",
         "src/policy/kernels/mod.rs",
@@ -215,4 +216,123 @@ fn in_this_crate_each_op_moves_with_exactly_the_files_it_reaches() {
             );
         }
     }
+}
+
+#[test]
+fn the_boundary_is_neither_hashed_nor_followed() {
+    let g = graph(CRATE).with_boundary(&["src/robot/"]);
+    assert_eq!(
+        reach(&g, "src/ops/a.rs"),
+        [
+            "src/ops/a.rs",
+            "src/ops/b.rs",
+            "src/ops/shared.rs",
+            "src/util.rs",
+            "src/world/mod.rs",
+        ]
+    );
+    let before = g.fingerprint("src/ops/a.rs");
+    let edited = g
+        .with_source("src/robot/ik.rs", "pub fn solve() { let _ = 1; }")
+        .unwrap();
+    assert_eq!(edited.fingerprint("src/ops/a.rs"), before);
+    // A root beyond the boundary still has its own fingerprint.
+    assert_eq!(reach(&g, "src/robot/ik.rs"), ["src/robot/ik.rs"]);
+}
+
+/// `text` with a statement added to the body of its first function (free or in an `impl`)
+/// that is not test code: an edit of what the function does, not of its shape.
+fn with_a_function_body_edited(file: &str, text: &str) -> String {
+    use quote::ToTokens;
+    let mut parsed = syn::parse_file(text).unwrap();
+    let probe: syn::Stmt = syn::parse_quote!(let _fingerprint_probe = 1u8;);
+    fn first_body(items: &mut [syn::Item]) -> Option<&mut syn::Block> {
+        for item in items {
+            if is_test_only(item_attributes(item)) {
+                continue;
+            }
+            match item {
+                syn::Item::Fn(f) => return Some(&mut f.block),
+                syn::Item::Impl(i) => {
+                    for member in &mut i.items {
+                        if let syn::ImplItem::Fn(f) = member
+                            && !is_test_only(&f.attrs)
+                        {
+                            return Some(&mut f.block);
+                        }
+                    }
+                }
+                _ => {}
+            }
+        }
+        None
+    }
+    let body = first_body(&mut parsed.items).unwrap_or_else(|| panic!("{file}: no function"));
+    body.stmts.insert(0, probe);
+    parsed.to_token_stream().to_string()
+}
+
+/// The ops whose fingerprint moves when the first function body of `file` is edited.
+fn ops_moved_by_an_edit_of(g: &CodeGraph, file: &str) -> BTreeSet<String> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join(file)).unwrap();
+    let edited = g
+        .with_source(file, &with_a_function_body_edited(file, &text))
+        .unwrap();
+    g.files()
+        .filter(|f| f.starts_with("src/ops/"))
+        .filter(|op| edited.fingerprint(op) != g.fingerprint(op))
+        .map(str::to_string)
+        .collect()
+}
+
+/// The scheduler, the recipe parser and the store compute no output: an edit to what their
+/// functions do moves no op's key (so no store rebuilds for them), and no op reaches them.
+#[test]
+fn in_this_crate_an_edit_to_the_engine_the_parser_or_the_store_moves_no_op() {
+    let g = this_crate();
+    for file in [
+        "src/recipe/compose.rs",
+        "src/engine/graph.rs",
+        "src/engine/schedule.rs",
+        "src/engine/run_context.rs",
+        "src/store/objects.rs",
+        "src/cli/run.rs",
+    ] {
+        let moved = ops_moved_by_an_edit_of(&g, file);
+        assert!(moved.is_empty(), "an edit to {file} moves {moved:?}");
+    }
+    for op in g.files().filter(|f| f.starts_with("src/ops/")) {
+        for reached in g.reachable(op) {
+            assert!(
+                !INFRASTRUCTURE.iter().any(|p| reached.starts_with(p)),
+                "{op} reaches {reached}"
+            );
+        }
+    }
+}
+
+/// An edit to the training losses moves exactly the ops that train: the five training ops and
+/// the two diagnostics that fit probes on frozen features (and the `mod.rs` files that name
+/// them, which are no op's).
+#[test]
+fn in_this_crate_an_edit_to_the_losses_moves_exactly_the_training_ops() {
+    let g = this_crate();
+    let moved: BTreeSet<String> = ops_moved_by_an_edit_of(&g, "src/policy/losses.rs")
+        .into_iter()
+        .filter(|f| !f.ends_with("/mod.rs"))
+        .collect();
+    let training: BTreeSet<String> = [
+        "src/ops/diag/preservation_gap.rs",
+        "src/ops/diag/spatial_probe.rs",
+        "src/ops/train/bc.rs",
+        "src/ops/train/idm.rs",
+        "src/ops/train/pretrain.rs",
+        "src/ops/train/stage1.rs",
+        "src/ops/train/stage2.rs",
+    ]
+    .into_iter()
+    .map(str::to_string)
+    .collect();
+    assert_eq!(moved, training);
 }

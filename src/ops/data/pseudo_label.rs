@@ -16,7 +16,8 @@ use crate::engine::op::{
 use crate::engine::run_context::RunContext;
 use crate::episode::TailRule;
 use crate::geometry::{CONTROL_HZ, on_control_clock};
-use crate::ops::model_tree::{read_dataset, read_idm};
+use crate::ops::idm_tree::read_idm;
+use crate::ops::model_tree::read_dataset;
 use crate::policy::pseudo_label;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};

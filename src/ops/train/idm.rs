@@ -7,7 +7,8 @@ use super::{TRAINING_DETERMINISM, at_field};
 use crate::engine::op::{Determinism, OpError, ParamsError, PrepareContext, Signature, TypedOp};
 use crate::engine::resources::Resources;
 use crate::engine::run_context::RunContext;
-use crate::ops::model_tree::{forward_progress, loss_summary, put_idm, read_dataset, read_model};
+use crate::ops::idm_tree::put_idm;
+use crate::ops::model_tree::{forward_progress, loss_summary, read_dataset, read_model};
 use crate::policy::{IdmConfig, idm_episodes, train_idm};
 
 pub struct Idm;

@@ -10,9 +10,10 @@ use rand_chacha::ChaCha8Rng;
 use super::isa::Isa;
 use super::trainer::{Objective, Step};
 use crate::policy::error::Result;
-use crate::policy::losses::{l1, matrix, squared_l2};
+use crate::policy::losses::{l1, squared_l2};
 use crate::policy::mode::Mode;
 use crate::policy::model::groups;
+use crate::policy::regressor::matrix;
 use crate::policy::test_data::{INSTRUCTIONS, dataset};
 use crate::policy::{
     AugmentConfig, ModelConfig, PolicyModel, Tokenizer, TrainConfig, TrainingSample,

@@ -19,6 +19,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::super::error::{PolicyError, Result};
+use super::super::losses::{l1_terms, squared_l2_terms};
 use super::super::model::PolicyModel;
 use super::super::sample::TrainingSample;
 use super::super::train_loop::{Progress, TrainConfig, TrainReport, check_loss, log_step};
@@ -214,13 +215,13 @@ impl Step {
                         .action_chunk
                         .as_deref()
                         .unwrap_or(&[]);
-                    for (&y, &t) in row.iter().zip(target) {
-                        let difference = y - t;
-                        loss.action_abs += f64::from(difference.abs());
-                        shard
-                            .d_chunks
-                            .push(if difference >= 0.0 { scale } else { -scale });
-                    }
+                    l1_terms(
+                        row,
+                        target,
+                        scale,
+                        &mut loss.action_abs,
+                        &mut shard.d_chunks,
+                    );
                 }
             }
             if heads.aux {
@@ -231,11 +232,7 @@ impl Step {
                         .aux_target
                         .as_deref()
                         .unwrap_or(&[]);
-                    for (&y, &t) in row.iter().zip(target) {
-                        let difference = y - t;
-                        loss.aux_squares += f64::from(difference) * f64::from(difference);
-                        shard.d_aux.push(scale * difference);
-                    }
+                    squared_l2_terms(row, target, scale, &mut loss.aux_squares, &mut shard.d_aux);
                 }
             }
             let d_chunks = heads.action.then_some(shard.d_chunks.as_slice());
