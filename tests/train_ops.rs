@@ -136,13 +136,13 @@ anchor_weight = 0.0
 op = "train.stage1"
 in = {{ init = "pretrain.model", syn = "syn.out", stats = "stats.out" }}
 train = {{ steps = 10, batch_size = 8 }}
-aux_target = "retargeted_actions"
+aux_target = "delta_actions"
 
 [node.no_geometric_path]
 op = "train.stage2"
 in = {{ init = "stage1_delta.model", real = "real.out" }}
 train = {{ steps = 10, batch_size = 8 }}
-aux_target = "retargeted_actions"
+aux_target = "delta_actions"
 anchor_weight = 0.5
 
 [node.idm]

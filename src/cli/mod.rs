@@ -49,7 +49,7 @@ pub struct ResolveArgs {
     /// The scale profile, a file in recipes/scales/ (default: the table's, else `mini`).
     #[arg(long)]
     pub scale: Option<String>,
-    /// Override a parameter: `--set n_real=100`, `--set node.stage2.anchor_weight=0`.
+    /// Override a parameter: `--set n_real=100`, `--set node.policy.anchor_weight=0`.
     #[arg(long = "set", value_name = "PATH=VALUE")]
     pub sets: Vec<String>,
 }

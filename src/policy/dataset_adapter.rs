@@ -30,7 +30,7 @@ pub enum AuxTarget {
     /// The no-geometric-path ablation: the first K normalized delta actions of the row's chunk
     /// (K × 7 values, step-major): retargeted actions on generated frames, recorded ones on
     /// real frames.
-    RetargetedActions,
+    DeltaActions,
 }
 
 impl AuxTarget {
@@ -38,7 +38,7 @@ impl AuxTarget {
     pub fn width(self, k: usize) -> usize {
         match self {
             AuxTarget::Waypoints => 2 * k,
-            AuxTarget::RetargetedActions => ACTION_DIM * k,
+            AuxTarget::DeltaActions => ACTION_DIM * k,
         }
     }
 }
@@ -84,7 +84,7 @@ pub fn policy_dataset(
     options: &SampleOptions,
 ) -> Result<PolicyDataset> {
     let info = &dataset.info;
-    let needs_actions = options.actions || options.aux_target == Some(AuxTarget::RetargetedActions);
+    let needs_actions = options.actions || options.aux_target == Some(AuxTarget::DeltaActions);
     if needs_actions && info.chunk_length == 0 {
         return Err(PolicyError::Dataset {
             name,
@@ -93,7 +93,7 @@ pub fn policy_dataset(
                 .into(),
         });
     }
-    if options.aux_target == Some(AuxTarget::RetargetedActions) && info.chunk_length < info.horizon
+    if options.aux_target == Some(AuxTarget::DeltaActions) && info.chunk_length < info.horizon
     {
         return Err(PolicyError::Dataset {
             name,
@@ -113,7 +113,7 @@ pub fn policy_dataset(
             .unwrap_or_default();
         let aux_target = options.aux_target.map(|target| match target {
             AuxTarget::Waypoints => dataset.sample_waypoints(i).to_vec(),
-            AuxTarget::RetargetedActions => {
+            AuxTarget::DeltaActions => {
                 dataset.action_chunk(i)[..info.horizon * ACTION_DIM].to_vec()
             }
         });
@@ -342,7 +342,7 @@ mod tests {
         let options = SampleOptions {
             image_width_px: 2,
             image_height_px: 2,
-            aux_target: Some(AuxTarget::RetargetedActions),
+            aux_target: Some(AuxTarget::DeltaActions),
             actions: true,
         };
         let samples = policy_dataset(&d, "real", &options).unwrap();

@@ -1,6 +1,6 @@
 //! `--set path=value` overrides: where a value goes and what it is.
 //!
-//! A path that starts with `node.` sets a field of a node (`node.stage2.anchor_weight=0`); one
+//! A path that starts with `node.` sets a field of a node (`node.policy.anchor_weight=0`); one
 //! that starts with `scale.` sets a value of the scale profile; any other path sets a recipe
 //! parameter (`n_real=100`, `generator.spatial_error_px=3`). The value is read as TOML
 //! (`3`, `0.5`, `true`, `[1, 2]`, `"text"`); anything that is not valid TOML is a string.
@@ -73,7 +73,7 @@ pub fn parse_cli_override(sources: &mut Sources, text: &str) -> Result<Override,
             path_span,
             format!("`{path_text}` is not a dotted parameter path"),
         )
-        .with_hint("write `--set path=value`, for example `--set node.stage2.anchor_weight=0`"));
+        .with_hint("write `--set path=value`, for example `--set node.policy.anchor_weight=0`"));
     }
     let value_text = &text[eq + 1..];
     let value_file = sources.add_virtual("<--set value>", value_text.to_string());
@@ -109,7 +109,7 @@ mod tests {
     #[test]
     fn values_are_typed_as_toml_and_strings_otherwise() {
         let mut sources = Sources::new();
-        let o = parse_cli_override(&mut sources, "node.stage2.anchor_weight=0.5").unwrap();
+        let o = parse_cli_override(&mut sources, "node.policy.anchor_weight=0.5").unwrap();
         assert_eq!(o.target(), Target::Node);
         assert_eq!(o.item.value, Value::Float(0.5));
         let o = parse_cli_override(&mut sources, "task=cup_coaster").unwrap();

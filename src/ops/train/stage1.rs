@@ -1,6 +1,6 @@
 //! `train.stage1`: GRA Stage 1: LoRA on φ_v, the projector and the full h_2D trained on the
 //! generated frames of `syn` with the waypoint loss L_2D^s = ‖h_2D(φ_v(I^s)) − y^s‖². With
-//! `aux_target = "retargeted_actions"` (the no-geometric-path ablation) h_2D is re-initialised
+//! `aux_target = "delta_actions"` (the no-geometric-path ablation) h_2D is re-initialised
 //! at the width K × 7 and regresses the retargeted delta actions of the same frames instead.
 //! `syn` may also be a real dataset (`data.real_dataset`: its frames with y^r, on the same
 //! clock and from the same waypoint function as y^s): Stage 1 on real frames, a mechanism
@@ -26,7 +26,7 @@ pub struct Stage1Params {
     /// `optimizer` (the paper's AdamW, lr 5e-4, wd 0.01, cosine with warm-up), `augment`.
     #[serde(default)]
     pub train: TrainConfig,
-    /// What h_2D regresses: `waypoints` (GRA, default) or `retargeted_actions` (the
+    /// What h_2D regresses: `waypoints` (GRA, default) or `delta_actions` (the
     /// no-geometric-path ablation; `syn` must carry retargeted pseudo-actions).
     #[serde(default)]
     pub aux_target: AuxTarget,
@@ -74,7 +74,7 @@ impl TypedOp for Stage1 {
     fn run(params: &Stage1Params, ctx: &mut RunContext<'_>) -> Result<(), OpError> {
         let (mut init, init_stats) = read_model(ctx, "init")?;
         let mut syn = read_dataset(ctx, "syn")?;
-        if params.aux_target == AuxTarget::RetargetedActions && ctx.has_input("stats") {
+        if params.aux_target == AuxTarget::DeltaActions && ctx.has_input("stats") {
             // Express the retargeted deltas in the real data's normalized units, the units
             // Stage 2's delta-action anchor uses.
             renormalize_actions(&mut syn, &read_stats(ctx, "stats")?);

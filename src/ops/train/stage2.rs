@@ -1,7 +1,7 @@
 //! `train.stage2`: GRA Stage 2: the action head φ_a added and the policy trained on real frames
 //! with L = L_act (L1 on normalized chunks) + λ·L_2D^r (the spatial representation anchor),
 //! LoRA on φ_v and the LM, h_2D continuing from `init`. The ablations are parameters: w/o Stage 1 = `init` from train.pretrain;
-//! w/o anchor = `anchor_weight = 0`; w/o geometric path = `aux_target = "retargeted_actions"`
+//! w/o anchor = `anchor_weight = 0`; w/o geometric path = `aux_target = "delta_actions"`
 //! (h_2D anchored to the recorded delta actions, after a Stage 1 with the same target).
 
 use super::{TRAINING_DETERMINISM, located};
@@ -29,7 +29,7 @@ pub struct Stage2Params {
     /// in recipes/paper.toml); 0 is the no-anchor ablation.
     pub anchor_weight: f64,
     /// What the anchor regresses on real frames: `waypoints` (y^r, default) or
-    /// `retargeted_actions` (the no-geometric-path ablation: the first K recorded deltas).
+    /// `delta_actions` (the no-geometric-path ablation: the first K recorded deltas).
     #[serde(default)]
     pub aux_target: AuxTarget,
 }
