@@ -11,78 +11,11 @@ use super::progress::Display;
 use super::registry::Registry;
 use super::run_context::{Progress, RunContext};
 use super::schedule::Schedule;
+pub use super::schedule::{NodeResult, NodeStatus};
 use crate::store::{Digest, Lookup, NodeRecord, RecordIdentity, Store, StoreError};
 use std::collections::BTreeMap;
 use std::sync::mpsc;
 use std::time::Instant;
-
-/// What became of a node.
-#[derive(Clone, Debug, PartialEq)]
-pub enum NodeStatus {
-    /// Taken from the store.
-    Cached,
-    /// Computed in this run.
-    Executed { wall_time_s: f64 },
-    /// The op failed.
-    Failed { error: String },
-    /// Not run because an input failed.
-    Skipped { because_of: usize },
-    /// Handed to a cluster as job `job`, not finished when the run returned (`--detach`).
-    Submitted { job: u64 },
-    /// Not needed for what was asked.
-    NotRequested,
-}
-
-/// The result of one node.
-#[derive(Clone, Debug)]
-pub struct NodeResult {
-    pub status: NodeStatus,
-    pub key: Option<Digest>,
-    pub outputs: BTreeMap<String, Digest>,
-    /// The cluster job that ran the node, if one did.
-    pub job: Option<u64>,
-}
-
-impl NodeResult {
-    pub(crate) fn pending() -> Self {
-        Self {
-            status: NodeStatus::NotRequested,
-            key: None,
-            outputs: BTreeMap::new(),
-            job: None,
-        }
-    }
-
-    /// The node of `key` taken from the store.
-    pub(crate) fn cached(key: Digest, record: NodeRecord) -> Self {
-        Self {
-            status: NodeStatus::Cached,
-            key: Some(key),
-            outputs: record.outputs,
-            job: None,
-        }
-    }
-
-    /// A node failed before its key was known (its cluster job ended early).
-    pub(crate) fn failed_unkeyed(error: String) -> Self {
-        Self {
-            status: NodeStatus::Failed { error },
-            key: None,
-            outputs: BTreeMap::new(),
-            job: None,
-        }
-    }
-
-    /// The node of `key` failed with `error`.
-    pub(crate) fn failed(key: Digest, error: String) -> Self {
-        Self {
-            status: NodeStatus::Failed { error },
-            key: Some(key),
-            outputs: BTreeMap::new(),
-            job: None,
-        }
-    }
-}
 
 /// The results of a run, indexed like the graph.
 #[derive(Clone, Debug)]

@@ -6,9 +6,9 @@
 //! the same id and become one node. Its *key* (see [`super::key`]) replaces input ids by input
 //! content digests and is only known once the inputs are built.
 
-use super::op::{Determinism, Op, OutputFile, PrepareContext, Prepared, Producer, Signature};
+pub use super::node::GraphNode;
+use super::op::{Op, PrepareContext, Prepared, Producer, Signature};
 use super::registry::Registry;
-use super::resources::Resources;
 use crate::recipe::recipe_file::{NodeSpec, RecipeSpec};
 use crate::recipe::sources::Sources;
 use crate::recipe::suggestion::did_you_mean;
@@ -17,103 +17,6 @@ use crate::recipe::{Diagnostic, Span};
 use crate::store::Digest;
 use std::collections::BTreeMap;
 use std::path::Path;
-
-/// One node of the graph.
-#[derive(Clone, Debug)]
-pub struct GraphNode {
-    pub id: Digest,
-    pub op: &'static str,
-    pub op_version: u32,
-    pub fingerprint: &'static str,
-    /// The parameters that enter the key.
-    pub params: serde_json::Value,
-    /// The typed parameters the op runs with.
-    pub run_params: serde_json::Value,
-    /// Run data outside the key (e.g. a source's absolute path).
-    pub local: serde_json::Value,
-    /// Input name → (producing node, its output name).
-    pub inputs: BTreeMap<String, (usize, String)>,
-    /// Input name → the file or folder a `source` node reads for it (absolute), so an op's
-    /// messages can name the user's file rather than its materialized copy. Outside the id
-    /// and the key, like `local`.
-    pub input_sources: BTreeMap<String, std::path::PathBuf>,
-    /// Top-level field → the folder of the file that wrote it (what `prepare` read relative
-    /// paths against), so a cluster job can prepare the node again. Outside the id and the key.
-    pub field_dirs: BTreeMap<String, std::path::PathBuf>,
-    pub outputs: Vec<String>,
-    /// What each output is on disk (its name when exported).
-    pub output_files: BTreeMap<String, OutputFile>,
-    pub determinism: Determinism,
-    /// Every place this node stands for, e.g. `tables/main.toml › GRA › cube_pad › stage2`.
-    pub labels: Vec<String>,
-    /// How many items (episodes, demos) each output will hold, where the op says.
-    pub output_items: BTreeMap<String, usize>,
-    /// What the node asks of the machine that runs it (the op's defaults, the recipe's
-    /// overrides; the first label's where identical nodes merge). Outside the id and the key.
-    pub resources: Resources,
-    /// The canonical JSON of `params`, computed once: every id and key hashes it.
-    params_canonical: String,
-}
-
-/// `path` with `.` and `dir/..` steps removed (no file system access: links are not
-/// resolved), so messages show `/project/bags`, not `/project/recipes/../bags`.
-pub(crate) fn lexically_normal(path: &std::path::Path) -> std::path::PathBuf {
-    use std::path::Component;
-    let mut out = std::path::PathBuf::new();
-    for component in path.components() {
-        match component {
-            Component::CurDir => {}
-            Component::ParentDir
-                if matches!(out.components().next_back(), Some(Component::Normal(_))) =>
-            {
-                out.pop();
-            }
-            other => out.push(other.as_os_str()),
-        }
-    }
-    out
-}
-
-impl GraphNode {
-    /// A node of `op` as `prepare` made it, with its inputs and its first label; the id is
-    /// set when the graph inserts it.
-    pub fn new(
-        op: &dyn Op,
-        prepared: Prepared,
-        inputs: BTreeMap<String, (usize, String)>,
-        label: String,
-    ) -> Self {
-        Self {
-            id: Digest([0; 32]),
-            params_canonical: super::canonical::canonical_json(&prepared.key_params),
-            op: op.name(),
-            op_version: op.version(),
-            fingerprint: op.fingerprint(),
-            params: prepared.key_params,
-            run_params: prepared.run_params,
-            local: prepared.local,
-            inputs,
-            input_sources: BTreeMap::new(),
-            field_dirs: BTreeMap::new(),
-            outputs: prepared.signature.outputs,
-            output_files: prepared.signature.files,
-            determinism: prepared.determinism,
-            output_items: prepared.output_items,
-            resources: prepared.resources,
-            labels: vec![label],
-        }
-    }
-
-    /// The canonical JSON text of the key parameters.
-    pub fn params_canonical(&self) -> &str {
-        &self.params_canonical
-    }
-
-    /// The first label: the name to show.
-    pub fn label(&self) -> &str {
-        &self.labels[0]
-    }
-}
 
 /// Nodes in topological order: every input precedes its consumer.
 #[derive(Clone, Debug, Default)]
@@ -348,7 +251,10 @@ impl<'a> GraphBuilder<'a> {
                 let path = node.local["path"]
                     .as_str()
                     .filter(|_| node.op == "source")?;
-                Some((input.clone(), lexically_normal(std::path::Path::new(path))))
+                Some((
+                    input.clone(),
+                    super::paths::lexically_normal(std::path::Path::new(path)),
+                ))
             })
             .collect()
     }

@@ -4,6 +4,8 @@
 //! Ops are written against [`TypedOp`] (a `Params` struct with serde and schemars); the engine
 //! sees them as `dyn` [`Op`] through a blanket adapter.
 
+pub use super::op_error::OpError;
+use super::paths::{lexically_normal, user_path};
 use super::resources::Resources;
 use super::run_context::RunContext;
 use crate::recipe::value::PathStep;
@@ -181,43 +183,6 @@ impl ParamsError {
     }
 }
 
-/// A failed run: what went wrong and what to do about it.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct OpError {
-    pub message: String,
-    pub hint: Option<String>,
-}
-
-impl OpError {
-    pub fn new(message: impl Into<String>) -> Self {
-        Self {
-            message: message.into(),
-            hint: None,
-        }
-    }
-
-    pub fn with_hint(mut self, hint: impl Into<String>) -> Self {
-        self.hint = Some(hint.into());
-        self
-    }
-}
-
-impl std::fmt::Display for OpError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}", self.message)?;
-        if let Some(hint) = &self.hint {
-            write!(f, "\n\nhint: {hint}")?;
-        }
-        Ok(())
-    }
-}
-
-impl<E: std::error::Error> From<E> for OpError {
-    fn from(error: E) -> Self {
-        OpError::new(error.to_string())
-    }
-}
-
 /// What a node knows at plan time of the node that feeds one of its inputs, for checks that
 /// span nodes (an episode count against the recording's, a joint vector against the URDF).
 #[derive(Clone, Copy, Debug)]
@@ -237,24 +202,8 @@ impl Producer<'_> {
         let path = self.local["path"]
             .as_str()
             .filter(|_| self.op == "source")?;
-        Some(user_path(&super::graph::lexically_normal(
-            std::path::Path::new(path),
-        )))
+        Some(user_path(&lexically_normal(std::path::Path::new(path))))
     }
-}
-
-/// `path` relative to the working directory when it lies below it, as the user types it;
-/// else as it is.
-pub fn user_path(path: &std::path::Path) -> std::path::PathBuf {
-    std::env::current_dir()
-        .ok()
-        .and_then(|cwd| {
-            path.strip_prefix(cwd)
-                .ok()
-                .map(std::path::Path::to_path_buf)
-        })
-        .filter(|relative| !relative.as_os_str().is_empty())
-        .unwrap_or_else(|| path.to_path_buf())
 }
 
 /// The engine's view of an op.

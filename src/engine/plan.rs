@@ -1,10 +1,10 @@
 //! What a run would do: which nodes are cached, which must run, and why — the parameter,
 //! input digest or op code that changed since the node was last built under the same label.
 
-use super::execute::NodeStatus;
 use super::graph::Graph;
 use super::json_diff::changes;
 use super::key::node_key;
+use super::schedule::NodeStatus;
 use crate::store::{Digest, NodeRecord, Store, StoreError};
 use std::collections::BTreeMap;
 
@@ -170,7 +170,7 @@ fn own_changes(
 /// Writes the label index after a run: each built or cached node's labels → its key.
 pub fn remember_labels(
     graph: &Graph,
-    results: &[super::execute::NodeResult],
+    results: &[super::schedule::NodeResult],
     store: &Store,
 ) -> Result<(), StoreError> {
     let entries: Vec<(&str, Digest)> = graph

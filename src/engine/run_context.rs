@@ -2,7 +2,7 @@
 //! private work folder, and the means to publish outputs, write its log and report progress.
 
 use super::canonical::canonical_pretty;
-use super::op::OpError;
+use super::op_error::OpError;
 use crate::store::{Digest, Store};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -86,7 +86,7 @@ impl<'a> RunContext<'a> {
     /// to the working directory when it lies below it, as a user types it, else absolute.
     /// Only messages carry it, never an artifact.
     pub fn input_source_path(&self, name: &str) -> Option<PathBuf> {
-        Some(super::op::user_path(self.input_sources.get(name)?))
+        Some(super::paths::user_path(self.input_sources.get(name)?))
     }
 
     pub fn has_input(&self, name: &str) -> bool {

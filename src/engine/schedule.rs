@@ -1,12 +1,80 @@
 //! Which nodes of a graph may run: the results so far, each node's consumers and how many of
 //! its producers it still waits for, and the ready nodes in the order they run: the highest
 //! priority first (the longest expected path to a sink, `engine::cost`), ties in graph order.
-//! Shared by the local executor (`execute`) and the Slurm executor (`slurm`).
+//! Shared by the local executor (`execute`) and the Slurm executor (`slurm`), with what became
+//! of each node (`NodeResult`, `NodeStatus`, re-exported by `execute`).
 
-use super::execute::{NodeResult, NodeStatus};
 use super::graph::{Graph, GraphNode};
-use crate::store::Digest;
+use crate::store::{Digest, NodeRecord};
 use std::collections::BTreeMap;
+
+/// What became of a node.
+#[derive(Clone, Debug, PartialEq)]
+pub enum NodeStatus {
+    /// Taken from the store.
+    Cached,
+    /// Computed in this run.
+    Executed { wall_time_s: f64 },
+    /// The op failed.
+    Failed { error: String },
+    /// Not run because an input failed.
+    Skipped { because_of: usize },
+    /// Handed to a cluster as job `job`, not finished when the run returned (`--detach`).
+    Submitted { job: u64 },
+    /// Not needed for what was asked.
+    NotRequested,
+}
+
+/// The result of one node.
+#[derive(Clone, Debug)]
+pub struct NodeResult {
+    pub status: NodeStatus,
+    pub key: Option<Digest>,
+    pub outputs: BTreeMap<String, Digest>,
+    /// The cluster job that ran the node, if one did.
+    pub job: Option<u64>,
+}
+
+impl NodeResult {
+    pub(crate) fn pending() -> Self {
+        Self {
+            status: NodeStatus::NotRequested,
+            key: None,
+            outputs: BTreeMap::new(),
+            job: None,
+        }
+    }
+
+    /// The node of `key` taken from the store.
+    pub(crate) fn cached(key: Digest, record: NodeRecord) -> Self {
+        Self {
+            status: NodeStatus::Cached,
+            key: Some(key),
+            outputs: record.outputs,
+            job: None,
+        }
+    }
+
+    /// A node failed before its key was known (its cluster job ended early).
+    pub(crate) fn failed_unkeyed(error: String) -> Self {
+        Self {
+            status: NodeStatus::Failed { error },
+            key: None,
+            outputs: BTreeMap::new(),
+            job: None,
+        }
+    }
+
+    /// The node of `key` failed with `error`.
+    pub(crate) fn failed(key: Digest, error: String) -> Self {
+        Self {
+            status: NodeStatus::Failed { error },
+            key: Some(key),
+            outputs: BTreeMap::new(),
+            job: None,
+        }
+    }
+}
 
 /// Which nodes may run: the results so far, each node's consumers and how many of its
 /// producers it still waits for, and the ready nodes (the next to run last, so it pops first).
