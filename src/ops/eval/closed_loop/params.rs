@@ -1,0 +1,111 @@
+//! The parameters of `eval.closed_loop` and the domain's evaluation protocol they give.
+
+use crate::world::evaluate::EvalParams;
+use crate::world::operator::OperatorParams;
+use crate::world::scene::SceneParams;
+use crate::world::task::Task;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+/// Where the actions come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyKind {
+    /// A trained model tree (input `policy`, optional `stats`).
+    Trained,
+    /// The scripted teleoperator (privileged state): the ceiling.
+    Scripted,
+    /// All-zero actions: the floor.
+    Zero,
+    /// Trials judged elsewhere (input `trials`, a recorded-trials TOML or JSON file).
+    Recorded,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ClosedLoopParams {
+    pub task: Task,
+    /// Default `trained`.
+    #[serde(default = "default_kind")]
+    pub policy_kind: PolicyKind,
+    /// Trials. Default 30 (paper: 30).
+    #[serde(default = "default_trials")]
+    pub n_trials: usize,
+    /// Seed of the shared initial states. Default 0.
+    #[serde(default)]
+    pub seed: u64,
+    /// Trial length limit, seconds. Default 30 (paper).
+    #[serde(default = "default_timeout")]
+    pub timeout_s: f64,
+    /// Control rate. Default 10 Hz (paper).
+    #[serde(default = "default_hz")]
+    pub control_hz: f64,
+    /// Rendered camera frame size, pixels (the trained policy resizes it to its input like the
+    /// dataset builders do; use the teleop recording size). Default 64×64.
+    #[serde(default = "default_image")]
+    pub image_width: u32,
+    #[serde(default = "default_image")]
+    pub image_height: u32,
+    /// The TCP link of the robot's URDF. Default the FR3's `fr3_hand_tcp`.
+    #[serde(default = "default_tcp")]
+    pub tcp_link: String,
+    /// Rest posture, one value per arm joint (default Franka's ready pose).
+    #[serde(default)]
+    pub rest_posture_rad: Option<Vec<f64>>,
+    /// The method's name in the log (default: the policy kind).
+    #[serde(default)]
+    pub method: Option<String>,
+    #[serde(default)]
+    pub scene: SceneParams,
+    /// The scripted operator's habits (`policy_kind = "scripted"`).
+    #[serde(default)]
+    pub operator: OperatorParams,
+    /// Actions of each chunk executed open loop before the next query. Default 1, the paper's
+    /// receding horizon; OFT executes whole chunks (8 actions) on LIBERO.
+    #[serde(default = "default_actions_per_query")]
+    pub actions_per_query: usize,
+    /// Execute the mean of what the last N chunks predicted for each step (ACT's temporal
+    /// ensembling, uniform weights) instead of the newest chunk's first action. Default 0 =
+    /// off, the paper's protocol; 1 is the same as off. It executes one action per query.
+    #[serde(default)]
+    pub temporal_ensemble: usize,
+}
+
+fn default_actions_per_query() -> usize {
+    EvalParams::default().actions_per_query
+}
+
+/// The domain's protocol of these parameters.
+pub(super) fn eval_params(params: &ClosedLoopParams) -> EvalParams {
+    let mut eval = EvalParams {
+        trials: params.n_trials,
+        seed: params.seed,
+        timeout_s: params.timeout_s,
+        image_width: params.image_width,
+        image_height: params.image_height,
+        scene: params.scene.clone(),
+        actions_per_query: params.actions_per_query,
+        ..EvalParams::default()
+    };
+    eval.controller.control_hz = params.control_hz;
+    eval
+}
+
+fn default_kind() -> PolicyKind {
+    PolicyKind::Trained
+}
+fn default_trials() -> usize {
+    30
+}
+fn default_timeout() -> f64 {
+    EvalParams::default().timeout_s
+}
+fn default_hz() -> f64 {
+    10.0
+}
+fn default_image() -> u32 {
+    64
+}
+fn default_tcp() -> String {
+    crate::robot::FR3_TCP_LINK.to_string()
+}
