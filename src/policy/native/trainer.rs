@@ -154,6 +154,56 @@ impl Step {
                 ),
             });
         }
+        self.prepare_batch(model, batch, augment, rng)?;
+        let weight = match objective {
+            Objective::Waypoints => 1.0,
+            Objective::Actions { anchor_weight } => anchor_weight,
+        };
+        let chunk_width = model.config().action_chunk_values();
+        let aux_width = model.config().aux_output_dim;
+        let ranges: Vec<std::ops::Range<usize>> = (0..b.div_ceil(SHARD))
+            .map(|s| s * SHARD..((s + 1) * SHARD).min(b))
+            .collect();
+        let pass = ShardPass {
+            network: &self.network,
+            tensors: &self.tensors,
+            steps: &self.steps,
+            inputs: &self.inputs,
+            accumulated: &self.accumulated,
+            batch,
+            heads,
+            b,
+            weight,
+            chunk_width,
+            aux_width,
+        };
+        let losses = run_shards(&pass, &mut self.shards, &ranges, threads);
+        self.reduce_gradients(ranges.len());
+        let action = losses.iter().map(|l| l.action_abs).sum::<f64>() / (b * chunk_width) as f64;
+        let aux = losses.iter().map(|l| l.aux_squares).sum::<f64>() / b as f64;
+        Ok(match objective {
+            Objective::Waypoints => vec![("loss", aux), ("aux_l2", aux)],
+            Objective::Actions { anchor_weight } if anchor_weight > 0.0 => vec![
+                ("loss", action + anchor_weight * aux),
+                ("action_l1", action),
+                ("anchor_l2", aux),
+            ],
+            Objective::Actions { .. } => vec![("loss", action), ("action_l1", action)],
+        })
+    }
+
+    /// The batch's inputs and draws (augmentation, then dropout), and the layers folded and
+    /// packed (all of them the first time, the trainable ones after).
+    fn prepare_batch(
+        &mut self,
+        model: &PolicyModel,
+        batch: &[&TrainingSample],
+        augment: &super::super::augment::AugmentConfig,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<()> {
+        let objective = self.objective;
+        let heads = objective.heads();
+        let b = batch.len();
         let images: Vec<_> = batch.iter().map(|s| &s.image).collect();
         let instructions: Vec<&str> = batch.iter().map(|s| s.instruction.as_str()).collect();
         let proprio: Vec<Option<&[f32]>> = match objective {
@@ -179,117 +229,15 @@ impl Step {
             &mut self.gemm,
         );
         self.prepared = true;
-        let weight = match objective {
-            Objective::Waypoints => 1.0,
-            Objective::Actions { anchor_weight } => anchor_weight,
-        };
-        let chunk_width = model.config().action_chunk_values();
-        let aux_width = model.config().aux_output_dim;
-        let ranges: Vec<std::ops::Range<usize>> = (0..b.div_ceil(SHARD))
-            .map(|s| s * SHARD..((s + 1) * SHARD).min(b))
-            .collect();
-        let (network, tensors, steps, inputs, accumulated) = (
-            &self.network,
-            &self.tensors,
-            &self.steps,
-            &self.inputs,
-            &self.accumulated,
-        );
-        let run = |shard: &mut Shard, samples: std::ops::Range<usize>| -> ShardLoss {
-            shard.gradients.zero(accumulated);
-            network.forward(
-                tensors,
-                steps,
-                inputs,
-                samples.clone(),
-                heads,
-                &mut shard.work,
-            );
-            let mut loss = ShardLoss::default();
-            if heads.action {
-                let scale = 1.0 / (b * chunk_width) as f32;
-                shard.d_chunks.clear();
-                for (i, row) in shard.work.chunks().chunks_exact(chunk_width).enumerate() {
-                    let target = batch[samples.start + i]
-                        .action_chunk
-                        .as_deref()
-                        .unwrap_or(&[]);
-                    for (&y, &t) in row.iter().zip(target) {
-                        let difference = y - t;
-                        loss.action_abs += f64::from(difference.abs());
-                        shard
-                            .d_chunks
-                            .push(if difference >= 0.0 { scale } else { -scale });
-                    }
-                }
-            }
-            if heads.aux {
-                let scale = (2.0 * weight / b as f64) as f32;
-                shard.d_aux.clear();
-                for (i, row) in shard.work.aux().chunks_exact(aux_width).enumerate() {
-                    let target = batch[samples.start + i]
-                        .aux_target
-                        .as_deref()
-                        .unwrap_or(&[]);
-                    for (&y, &t) in row.iter().zip(target) {
-                        let difference = y - t;
-                        loss.aux_squares += f64::from(difference) * f64::from(difference);
-                        shard.d_aux.push(scale * difference);
-                    }
-                }
-            }
-            let d_chunks = heads.action.then_some(shard.d_chunks.as_slice());
-            let d_aux = heads.aux.then_some(shard.d_aux.as_slice());
-            network.backward(
-                tensors,
-                steps,
-                inputs,
-                d_chunks,
-                d_aux,
-                &mut shard.work,
-                &mut shard.gradients,
-            );
-            loss
-        };
-        let parallel = threads.clamp(1, ranges.len());
-        let mut losses = vec![ShardLoss::default(); ranges.len()];
-        {
-            // Shard i runs in group i mod `parallel`; group 0 on this thread.
-            let mut groups: Vec<Vec<(usize, &mut Shard, std::ops::Range<usize>)>> =
-                (0..parallel).map(|_| Vec::new()).collect();
-            for (index, (shard, range)) in self
-                .shards
-                .iter_mut()
-                .zip(ranges.iter().cloned())
-                .enumerate()
-            {
-                groups[index % parallel].push((index, shard, range));
-            }
-            let run_group = |group: Vec<(usize, &mut Shard, std::ops::Range<usize>)>| {
-                group
-                    .into_iter()
-                    .map(|(index, shard, range)| (index, run(shard, range)))
-                    .collect::<Vec<_>>()
-            };
-            let results = std::thread::scope(|scope| {
-                let mut groups = groups.into_iter();
-                let local = groups.next().unwrap_or_default();
-                let handles: Vec<_> = groups
-                    .map(|group| scope.spawn(|| run_group(group)))
-                    .collect();
-                let mut results = run_group(local);
-                for handle in handles {
-                    results.extend(handle.join().expect("a shard thread panicked"));
-                }
-                results
-            });
-            for (index, loss) in results {
-                losses[index] = loss;
-            }
-        }
+        Ok(())
+    }
+
+    /// Sums the shards' gradients in shard order into the first shard's, then turns the
+    /// adapters' dW_eff into their LoRA gradients.
+    fn reduce_gradients(&mut self, shard_count: usize) {
         // Shard gradients summed in shard order into the first, then the adapters' gradients.
         let (first, rest) = self.shards.split_at_mut(1);
-        for shard in rest.iter().take(ranges.len() - 1) {
+        for shard in rest.iter().take(shard_count - 1) {
             first[0]
                 .gradients
                 .add(&shard.gradients, &self.trainable, self.isa);
@@ -314,17 +262,6 @@ impl Step {
                 }
             }
         }
-        let action = losses.iter().map(|l| l.action_abs).sum::<f64>() / (b * chunk_width) as f64;
-        let aux = losses.iter().map(|l| l.aux_squares).sum::<f64>() / b as f64;
-        Ok(match objective {
-            Objective::Waypoints => vec![("loss", aux), ("aux_l2", aux)],
-            Objective::Actions { anchor_weight } if anchor_weight > 0.0 => vec![
-                ("loss", action + anchor_weight * aux),
-                ("action_l1", action),
-                ("anchor_l2", aux),
-            ],
-            Objective::Actions { .. } => vec![("loss", action), ("action_l1", action)],
-        })
     }
 
     /// The last batch's gradients, in the layout of [`Tensors::values`] (trainable slots).
@@ -336,6 +273,129 @@ impl Step {
     pub fn flops(&self) -> u64 {
         self.gemm.flops() + self.shards.iter().map(|s| s.work.gemm.flops()).sum::<u64>()
     }
+}
+
+/// What every shard of a step reads: the network, its tensors and packed layers, the batch's
+/// inputs and targets, and the loss's weights.
+struct ShardPass<'a> {
+    network: &'a Network,
+    tensors: &'a Tensors,
+    steps: &'a [DenseStep],
+    inputs: &'a Inputs,
+    accumulated: &'a [Slot],
+    batch: &'a [&'a TrainingSample],
+    heads: Heads,
+    b: usize,
+    weight: f64,
+    chunk_width: usize,
+    aux_width: usize,
+}
+
+impl ShardPass<'_> {
+    /// One shard's forward pass, its loss terms' gradients and its backward pass.
+    fn run(&self, shard: &mut Shard, samples: std::ops::Range<usize>) -> ShardLoss {
+        shard.gradients.zero(self.accumulated);
+        self.network.forward(
+            self.tensors,
+            self.steps,
+            self.inputs,
+            samples.clone(),
+            self.heads,
+            &mut shard.work,
+        );
+        let mut loss = ShardLoss::default();
+        if self.heads.action {
+            let scale = 1.0 / (self.b * self.chunk_width) as f32;
+            shard.d_chunks.clear();
+            for (i, row) in shard
+                .work
+                .chunks()
+                .chunks_exact(self.chunk_width)
+                .enumerate()
+            {
+                let target = self.batch[samples.start + i]
+                    .action_chunk
+                    .as_deref()
+                    .unwrap_or(&[]);
+                for (&y, &t) in row.iter().zip(target) {
+                    let difference = y - t;
+                    loss.action_abs += f64::from(difference.abs());
+                    shard
+                        .d_chunks
+                        .push(if difference >= 0.0 { scale } else { -scale });
+                }
+            }
+        }
+        if self.heads.aux {
+            let scale = (2.0 * self.weight / self.b as f64) as f32;
+            shard.d_aux.clear();
+            for (i, row) in shard.work.aux().chunks_exact(self.aux_width).enumerate() {
+                let target = self.batch[samples.start + i]
+                    .aux_target
+                    .as_deref()
+                    .unwrap_or(&[]);
+                for (&y, &t) in row.iter().zip(target) {
+                    let difference = y - t;
+                    loss.aux_squares += f64::from(difference) * f64::from(difference);
+                    shard.d_aux.push(scale * difference);
+                }
+            }
+        }
+        let d_chunks = self.heads.action.then_some(shard.d_chunks.as_slice());
+        let d_aux = self.heads.aux.then_some(shard.d_aux.as_slice());
+        self.network.backward(
+            self.tensors,
+            self.steps,
+            self.inputs,
+            d_chunks,
+            d_aux,
+            &mut shard.work,
+            &mut shard.gradients,
+        );
+        loss
+    }
+}
+
+/// Runs shard i of `ranges` in group i mod the thread count, group 0 on this thread; the
+/// losses in shard order.
+fn run_shards(
+    pass: &ShardPass<'_>,
+    shards: &mut [Shard],
+    ranges: &[std::ops::Range<usize>],
+    threads: usize,
+) -> Vec<ShardLoss> {
+    let parallel = threads.clamp(1, ranges.len());
+    let mut losses = vec![ShardLoss::default(); ranges.len()];
+    {
+        // Shard i runs in group i mod `parallel`; group 0 on this thread.
+        let mut groups: Vec<Vec<(usize, &mut Shard, std::ops::Range<usize>)>> =
+            (0..parallel).map(|_| Vec::new()).collect();
+        for (index, (shard, range)) in shards.iter_mut().zip(ranges.iter().cloned()).enumerate() {
+            groups[index % parallel].push((index, shard, range));
+        }
+        let run_group = |group: Vec<(usize, &mut Shard, std::ops::Range<usize>)>| {
+            group
+                .into_iter()
+                .map(|(index, shard, range)| (index, pass.run(shard, range)))
+                .collect::<Vec<_>>()
+        };
+        let results = std::thread::scope(|scope| {
+            let mut groups = groups.into_iter();
+            let local = groups.next().unwrap_or_default();
+            let handles: Vec<_> = groups
+                .map(|group| scope.spawn(|| run_group(group)))
+                .collect();
+            let mut results = run_group(local);
+            for handle in handles {
+                results.extend(handle.join().expect("a shard thread panicked"));
+            }
+            results
+        });
+        for (index, loss) in results {
+            losses[index] = loss;
+        }
+    }
+    losses
 }
 
 /// Trains the tensors of `model` its store marks trainable, `config.steps` steps, each on the
