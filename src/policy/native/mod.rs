@@ -16,7 +16,8 @@
 //! products), `vector.rs` (elementwise and row kernels, AdamW), `attention.rs` (one sample's
 //! multi-head attention, both passes), `tensors.rs` (the parameters as one flat buffer),
 //! `layers.rs` (dense layers with folded LoRA, layer norms), `network.rs` (the model's two
-//! passes over one shard), `trainer.rs` (batches, shards, threads, losses, the optimiser).
+//! passes over one shard; `network/` holds the LM and φ_a, h_2D, a transformer block, a dense
+//! layer's backward and the shard's buffers), `trainer.rs` (batches, shards, threads, losses, the optimiser).
 
 #[macro_use]
 mod multiversion;
