@@ -97,6 +97,33 @@ fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
 
+/// Interoperability: the official ROS 2 decoder reads every message of the file (skipped,
+/// with the reason, where Python or its packages are missing).
+fn ros2_decode_check(file: &Path) {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/mcap_python_baseline.py");
+    match Command::new("python3")
+        .arg(&script)
+        .arg(file)
+        .arg("--decode")
+        .output()
+    {
+        Ok(out) if out.status.success() => {
+            println!(
+                "mcap_ros2 decode check: {}",
+                String::from_utf8_lossy(&out.stdout).trim()
+            )
+        }
+        Ok(out) => println!(
+            "mcap_ros2 decode check skipped: {}",
+            String::from_utf8_lossy(&out.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
+        ),
+        Err(e) => println!("mcap_ros2 decode check skipped: {e}"),
+    }
+}
+
 fn bench_episode(c: &mut Criterion) {
     let dir = tempfile::tempdir().expect("temporary directory");
     let file = dir.path().join("episode-300x640x480.mcap");
@@ -157,29 +184,7 @@ fn bench_episode(c: &mut Criterion) {
         ms(rust_full),
         ms(load)
     );
-    // Interoperability: the official ROS 2 decoder reads every message of the file.
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/mcap_python_baseline.py");
-    match Command::new("python3")
-        .arg(&script)
-        .arg(&file)
-        .arg("--decode")
-        .output()
-    {
-        Ok(out) if out.status.success() => {
-            println!(
-                "mcap_ros2 decode check: {}",
-                String::from_utf8_lossy(&out.stdout).trim()
-            )
-        }
-        Ok(out) => println!(
-            "mcap_ros2 decode check skipped: {}",
-            String::from_utf8_lossy(&out.stderr)
-                .lines()
-                .last()
-                .unwrap_or("")
-        ),
-        Err(e) => println!("mcap_ros2 decode check skipped: {e}"),
-    }
+    ros2_decode_check(&file);
     match python_baseline("mcap_python_baseline.py", &file, "messages") {
         Ok((python_messages, python)) => {
             assert_eq!(

@@ -376,7 +376,19 @@ image_height = 48
     assert!(entries.iter().all(|e| e.track.fps == 10.0));
     assert!(records.iter().all(|r| r.fps == 10.0));
     assert!(videos.iter().all(|(meta, _)| meta.fps == 10.0));
-    // Rendered labels: each row's current EE point is the projected TCP its frame shows.
+    rendered_labels_are_the_shown_tcp(&built, &videos);
+    label_alignment_splits_the_offset(&built);
+    assert_bitwise_in_a_fresh_store(&built);
+}
+
+/// Rendered labels: each row's current EE point is the projected TCP its frame shows.
+fn rendered_labels_are_the_shown_tcp(
+    built: &Built,
+    videos: &[(
+        gra_repro::artifact_formats::video_tree::VideoMeta,
+        Vec<gra_repro::image::RgbImage>,
+    )],
+) {
     let rendered = TrainingDataset::load(&built.path("syn_rendered", "dataset")).unwrap();
     let camera = gra_repro::camera::Camera::from_toml_str(
         gra_repro::camera::D435_THIRD_PERSON_TOML,
@@ -395,8 +407,11 @@ image_height = 48
         assert!((f64::from(stored[0]) - point[0]).abs() < 1e-6, "row {row}");
         assert!((f64::from(stored[1]) - point[1]).abs() < 1e-6, "row {row}");
     }
-    // Label alignment: the shown TCP against its derived label, split into the generator's
-    // share (its 8 mm offset: about a centimetre in 3-D) and the derivation's.
+}
+
+/// Label alignment: the shown TCP against its derived label, split into the generator's share
+/// (its 8 mm offset: about a centimetre in 3-D) and the derivation's.
+fn label_alignment_splits_the_offset(built: &Built) {
     let cell: serde_json::Value =
         serde_json::from_slice(&built.bytes("alignment", "cell")).unwrap();
     assert_eq!(
@@ -416,7 +431,6 @@ image_height = 48
         cell["label_to_truth"]["mean_px"].as_f64().unwrap() > 0.0,
         "{cell}"
     );
-    assert_bitwise_in_a_fresh_store(&built);
 }
 
 /// Every pairing of frames with labels or actions is on the control clock: a demo at 16 fps

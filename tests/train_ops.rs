@@ -570,6 +570,87 @@ fn object_file(store: &std::path::Path, digest: &str) -> std::path::PathBuf {
         .join(&digest[2..])
 }
 
+/// Which object a damage case hits, found from a run's nodes and the store.
+type Target = fn(&BTreeMap<String, (String, BTreeMap<String, String>)>, &Store) -> String;
+/// How a damage case hits a file.
+type Damage = fn(&std::path::Path);
+
+/// The objects the damage cases hit: a file of the initial model, the dataset, the model
+/// tree's manifest.
+fn damage_targets() -> [(&'static str, Target); 3] {
+    let model_file: Target = |nodes, store| {
+        let manifest = &nodes["pretrain"].1["model"];
+        let bytes = store.read(&manifest.parse::<Digest>().unwrap()).unwrap();
+        let tree = gra_repro::store::Tree::from_bytes(&bytes).unwrap();
+        let weights = tree
+            .entries
+            .iter()
+            .find(|e| e.name.ends_with(".safetensors"))
+            .expect("a weights file in the model tree");
+        weights.digest.to_string()
+    };
+    let dataset: Target = |nodes, _| nodes["real"].1["out"].clone();
+    let manifest: Target = |nodes, _| nodes["pretrain"].1["model"].clone();
+    [
+        ("a file of the initial model", model_file),
+        ("the dataset", dataset),
+        ("the model tree's manifest", manifest),
+    ]
+}
+
+/// The damages: a flipped bit, a truncation, a deletion.
+fn damages() -> [(&'static str, Damage); 3] {
+    [
+        ("flip a bit of", |path| {
+            let mut bytes = std::fs::read(path).unwrap();
+            let middle = bytes.len() / 2;
+            bytes[middle] ^= 0x10;
+            std::fs::write(path, bytes).unwrap();
+        }),
+        ("truncate", |path| {
+            let bytes = std::fs::read(path).unwrap();
+            std::fs::write(path, &bytes[..bytes.len() / 2]).unwrap();
+        }),
+        ("delete", |path| std::fs::remove_file(path).unwrap()),
+    ]
+}
+
+/// The Stage 2 model a run's report names.
+fn stage2_of(report: &serde_json::Value) -> String {
+    report["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|n| n["op"] == "train.stage2")
+        .map(|n| n["outputs"]["model"].as_str().unwrap().to_string())
+        .unwrap()
+}
+
+/// Each node's outputs by label, from `run_json`'s nodes.
+fn outputs(
+    nodes: &BTreeMap<String, (String, BTreeMap<String, String>)>,
+) -> Vec<(String, BTreeMap<String, String>)> {
+    nodes
+        .iter()
+        .map(|(label, (_, out))| (label.clone(), out.clone()))
+        .collect()
+}
+
+/// `store verify` fails and names the damaged object.
+fn store_verify_names(project: &Project, store_arg: &str, digest: &str, case: &str) {
+    let audit = project.run(&["--store", store_arg, "store", "verify"]);
+    let report = String::from_utf8_lossy(&audit.stdout).into_owned();
+    assert_eq!(
+        audit.status.code(),
+        Some(1),
+        "{case}: store verify:\n{report}"
+    );
+    assert!(
+        report.contains(digest),
+        "{case}: store verify does not name {digest}:\n{report}"
+    );
+}
+
 /// The nine damage cases of a training's inputs (a bit flipped, the file truncated, the file
 /// deleted; for a file of the model it starts from, for its dataset, and for the model tree's
 /// manifest): the training that would read the damage never runs on it (it fails with the
@@ -603,15 +684,6 @@ fn damaged_training_inputs_are_never_trained_on_and_the_next_run_heals() {
     );
     assert!(clean_run.status.success());
     let clean: serde_json::Value = serde_json::from_slice(&clean_run.stdout).unwrap();
-    let stage2_of = |report: &serde_json::Value| {
-        report["nodes"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|n| n["op"] == "train.stage2")
-            .map(|n| n["outputs"]["model"].as_str().unwrap().to_string())
-            .unwrap()
-    };
     let clean_model = stage2_of(&clean);
 
     let store_dir = project.path().join("damaged");
@@ -632,41 +704,8 @@ fn damaged_training_inputs_are_never_trained_on_and_the_next_run_heals() {
             .concat(),
         )
     };
-    type Target = fn(&BTreeMap<String, (String, BTreeMap<String, String>)>, &Store) -> String;
-    let model_file: Target = |nodes, store| {
-        let manifest = &nodes["pretrain"].1["model"];
-        let bytes = store.read(&manifest.parse::<Digest>().unwrap()).unwrap();
-        let tree = gra_repro::store::Tree::from_bytes(&bytes).unwrap();
-        let weights = tree
-            .entries
-            .iter()
-            .find(|e| e.name.ends_with(".safetensors"))
-            .expect("a weights file in the model tree");
-        weights.digest.to_string()
-    };
-    let dataset: Target = |nodes, _| nodes["real"].1["out"].clone();
-    let manifest: Target = |nodes, _| nodes["pretrain"].1["model"].clone();
-    let targets: [(&str, Target); 3] = [
-        ("a file of the initial model", model_file),
-        ("the dataset", dataset),
-        ("the model tree's manifest", manifest),
-    ];
-    type Damage = fn(&std::path::Path);
-    let damages: [(&str, Damage); 3] = [
-        ("flip a bit of", |path| {
-            let mut bytes = std::fs::read(path).unwrap();
-            let middle = bytes.len() / 2;
-            bytes[middle] ^= 0x10;
-            std::fs::write(path, bytes).unwrap();
-        }),
-        ("truncate", |path| {
-            let bytes = std::fs::read(path).unwrap();
-            std::fs::write(path, &bytes[..bytes.len() / 2]).unwrap();
-        }),
-        ("delete", |path| std::fs::remove_file(path).unwrap()),
-    ];
-    for (what, target) in targets {
-        for (how, damage) in damages {
+    for (what, target) in damage_targets() {
+        for (how, damage) in damages() {
             let case = format!("{how} {what}");
             let _ = std::fs::remove_dir_all(&store_dir);
             let built = run(&[]);
@@ -676,12 +715,6 @@ fn damaged_training_inputs_are_never_trained_on_and_the_next_run_heals() {
                 String::from_utf8_lossy(&built.stderr)
             );
             let nodes = run_json(&project, "damaged", "recipes/damage.toml");
-            let outputs = |nodes: &BTreeMap<String, (String, BTreeMap<String, String>)>| {
-                nodes
-                    .iter()
-                    .map(|(label, (_, out))| (label.clone(), out.clone()))
-                    .collect::<Vec<_>>()
-            };
             assert_eq!(
                 outputs(&nodes),
                 outputs(&reference),
@@ -694,17 +727,7 @@ fn damaged_training_inputs_are_never_trained_on_and_the_next_run_heals() {
             std::fs::set_permissions(&path, std::os::unix::fs::PermissionsExt::from_mode(0o644))
                 .unwrap();
             damage(&path);
-            let audit = project.run(&["--store", store_arg.as_str(), "store", "verify"]);
-            let report = String::from_utf8_lossy(&audit.stdout).into_owned();
-            assert_eq!(
-                audit.status.code(),
-                Some(1),
-                "{case}: store verify:\n{report}"
-            );
-            assert!(
-                report.contains(&digest),
-                "{case}: store verify does not name {digest}:\n{report}"
-            );
+            store_verify_names(&project, &store_arg, &digest, &case);
 
             let first = run(&changed);
             let stderr = String::from_utf8_lossy(&first.stderr).into_owned();

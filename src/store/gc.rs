@@ -299,26 +299,20 @@ mod tests {
         let pinned = store.put_bytes(b"pinned by the lock file").unwrap();
 
         let [key_a, key_b, key_c, key_d] = [b"a", b"b", b"c", b"d"].map(|k| hash_bytes(k));
-        store
-            .put_record(&sample_record(
+        for (key, outputs, log) in [
+            (
                 key_a,
-                &[("out", output_a), ("shared", shared)],
+                vec![("out", output_a), ("shared", shared)],
                 Some(log_a),
-            ))
-            .unwrap();
-        store
-            .put_record(&sample_record(key_b, &[("tree", tree_b)], None))
-            .unwrap();
-        store
-            .put_record(&sample_record(
-                key_c,
-                &[("out", output_c), ("shared", shared)],
-                None,
-            ))
-            .unwrap();
-        store
-            .put_record(&sample_record(key_d, &[("out", output_d)], None))
-            .unwrap();
+            ),
+            (key_b, vec![("tree", tree_b)], None),
+            (key_c, vec![("out", output_c), ("shared", shared)], None),
+            (key_d, vec![("out", output_d)], None),
+        ] {
+            store
+                .put_record(&sample_record(key, &outputs, log))
+                .unwrap();
+        }
         let run = |id: &str, keys: Vec<Digest>| RunRecord {
             id: id.into(),
             target: "tables/t.toml".into(),
@@ -392,16 +386,25 @@ mod tests {
         );
         assert_eq!(report.bytes_removed, (8 + 8 + 5) as u64);
         assert_eq!((report.temp_removed, report.locks_removed), (2, 1));
-        // What is left still reads back.
-        let materialized = dir.path().join("out");
+        reads_back_and_has_nothing_left_to_collect(&store, dir.path(), tree_b, &[key_a, pinned]);
+    }
+
+    /// After a gc: the tree `tree_b` still reads back, and a second gc with `roots` removes
+    /// nothing.
+    fn reads_back_and_has_nothing_left_to_collect(
+        store: &Store,
+        dir: &std::path::Path,
+        tree_b: Digest,
+        roots: &[Digest],
+    ) {
+        let materialized = dir.join("out");
         store.materialize(&tree_b, &materialized).unwrap();
         assert_eq!(
             fs::read(materialized.join("sub/f2")).unwrap(),
             b"tree file two"
         );
         remove_forcefully(&materialized).unwrap();
-        // A second gc has nothing left to do.
-        let again = store.gc(&[key_a, pinned], 1, false).unwrap();
+        let again = store.gc(roots, 1, false).unwrap();
         assert_eq!((again.objects_removed, again.records_removed), (0, 0));
     }
 
