@@ -20,7 +20,7 @@ pub const KEY_SEMANTICS_VERSION: u32 = 1;
 /// `build.rs` computes it), oldest first; the last is the current one.
 pub const KEY_SEMANTICS: &[(u32, &str)] = &[(
     1,
-    "3459e4297f8248913d2d61d9c3387db95b827f6fbe6913cda0a2446d7c252c12",
+    "3399354318fe77f8bae5e3d1982778a3858f1f1d474f38b656ada499e6835489",
 )];
 
 /// The fingerprint of an op's source file as `file!()` spells it.

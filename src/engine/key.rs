@@ -4,7 +4,7 @@
 
 use super::canonical::write_str;
 use super::fingerprint::KEY_SEMANTICS_VERSION;
-use super::graph::GraphNode;
+use super::node::GraphNode;
 use crate::store::{Digest, hash_bytes};
 use serde::Serialize;
 use std::collections::BTreeMap;

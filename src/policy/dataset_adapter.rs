@@ -93,8 +93,7 @@ pub fn policy_dataset(
                 .into(),
         });
     }
-    if options.aux_target == Some(AuxTarget::DeltaActions) && info.chunk_length < info.horizon
-    {
+    if options.aux_target == Some(AuxTarget::DeltaActions) && info.chunk_length < info.horizon {
         return Err(PolicyError::Dataset {
             name,
             message: format!(
