@@ -41,8 +41,8 @@ const FRAGMENTS: [&str; 9] = [
     "recipes/base.toml",
     "recipes/generated_videos.toml",
     "recipes/synthetic.toml",
-    "recipes/paper/base.toml",
-    "recipes/paper/synthetic.toml",
+    "recipes/external/base.toml",
+    "recipes/external/synthetic.toml",
     "recipes/diagnostics/heldout_real.toml",
     "recipes/diagnostics/spatial_probe.toml",
     "recipes/diagnostics/teacher_forcing.toml",
@@ -190,7 +190,7 @@ fn cross_node_checks_fail_at_plan_time_at_the_field() {
     insta::assert_snapshot!("plan_cross_node_checks", shown);
 }
 
-/// The paper-scale recipes (recipes/paper/) resolve the whole main table, five methods × three
+/// The paper-scale recipes (recipes/external/) resolve the whole main table, five methods × three
 /// tasks, and `plan` shows the command of each external program: HaMeR, Mitty's fine-tuning and
 /// generation, OpenVLA-OFT's fine-tuning (Real-only, GRA's two stages), with the resources a
 /// cluster executor would ask for. They cannot run here; the snapshot pins what they would run.
@@ -202,7 +202,7 @@ fn paper_scale_recipes_plan_the_main_table_with_each_command() {
         let mut args = vec!["-q", "--store"];
         let store = store.path().to_str().unwrap();
         args.push(store);
-        args.extend(["plan", "--scale", "paper", "tables/paper/main.toml"]);
+        args.extend(["plan", "--scale", "paper", "tables/external/main.toml"]);
         if json {
             args.push("--json");
         }
@@ -244,7 +244,7 @@ fn paper_scale_recipes_plan_the_main_table_with_each_command() {
         "GRA › Cube → Pad › stage1",
         "GRA › Cube → Pad › policy",
     ] {
-        let label = format!("tables/paper/main.toml › {label}");
+        let label = format!("tables/external/main.toml › {label}");
         let node = nodes
             .iter()
             .find(|n| n["label"] == label.as_str())
@@ -274,4 +274,38 @@ fn paper_scale_recipes_plan_the_main_table_with_each_command() {
         .inspect(|n| assert_eq!(n["resources"]["local"], true, "{n}"))
         .count();
     assert_eq!(local, 3 + 3 + 1 + 15);
+}
+
+/// The paper scale repeats numbers the paper states (a scale is read before any recipe, so it
+/// cannot refer to `[params.paper]`); each must equal its source in recipes/paper.toml.
+#[test]
+fn the_paper_scale_states_the_papers_numbers() {
+    let read = |path: &str| -> toml::Table {
+        std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path))
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let scale = read("recipes/scales/paper.toml");
+    let settings = read("recipes/paper.toml");
+    let paper = settings["params"]["paper"].as_table().unwrap();
+    for (in_scale, in_paper) in [
+        ("stage1_steps", "stage1_steps"),
+        ("stage2_steps", "stage2_steps"),
+        ("closed_loop_steps", "stage2_steps"),
+        ("probe_steps", "probe_steps"),
+        ("trials", "trials"),
+        ("n_real", "n_real"),
+        ("n_real_full", "n_real_full"),
+        ("n_syn", "n_syn"),
+        ("learning_rate", "learning_rate"),
+        ("idm_epochs", "idm_epochs"),
+    ] {
+        assert_eq!(
+            scale.get(in_scale),
+            paper.get(in_paper),
+            "recipes/scales/paper.toml `{in_scale}` differs from recipes/paper.toml \
+             `paper.{in_paper}`"
+        );
+    }
 }

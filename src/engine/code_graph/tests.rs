@@ -336,3 +336,17 @@ fn in_this_crate_an_edit_to_the_losses_moves_exactly_the_training_ops() {
     .collect();
     assert_eq!(moved, training);
 }
+
+/// What the key-semantics version pins is infrastructure of this crate (so no fingerprint
+/// already covers it) and exists (`build.rs` refuses a listed file that does not).
+#[test]
+fn the_key_semantics_files_are_infrastructure_files_of_this_crate() {
+    let g = this_crate();
+    for file in KEY_SEMANTICS {
+        assert!(g.files().any(|f| f == *file), "{file} is not a source file");
+        assert!(
+            INFRASTRUCTURE.iter().any(|p| file.starts_with(p)),
+            "{file} is not infrastructure"
+        );
+    }
+}

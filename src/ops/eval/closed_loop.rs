@@ -95,6 +95,14 @@ impl TypedOp for ClosedLoop {
         if params.policy_kind != PolicyKind::Recorded && params.n_trials == 0 {
             return Err(ParamsError::at("n_trials", "must be at least 1"));
         }
+        if params.temporal_ensemble == 1 {
+            return Err(ParamsError::at(
+                "temporal_ensemble",
+                "1 chunk is no ensemble: 0 turns temporal ensembling off, N ≥ 2 averages the \
+                 last N chunks",
+            )
+            .with_hint("set `temporal_ensemble = 0` (off) or the number of chunks to average"));
+        }
         if params.actions_per_query > 1 && params.temporal_ensemble > 1 {
             return Err(ParamsError::at(
                 "temporal_ensemble",

@@ -66,7 +66,7 @@ pub struct ClosedLoopParams {
     pub actions_per_query: usize,
     /// Execute the mean of what the last N chunks predicted for each step (ACT's temporal
     /// ensembling, uniform weights) instead of the newest chunk's first action. Default 0 =
-    /// off, the paper's protocol; 1 is the same as off. It executes one action per query.
+    /// off, the paper's protocol; 1 is refused (no ensemble); N ≥ 2 needs one action per query.
     #[serde(default)]
     pub temporal_ensemble: usize,
 }
