@@ -19,7 +19,7 @@
 //! `mcap-ros2-support`, `pillow` and `numpy`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use gra_repro::episode::mcap_scan::{ChunkView, scan_records};
+use gra_repro::episode::recording::mcap_scan::{ChunkView, scan_records};
 use gra_repro::episode::synthetic::{SyntheticSpec, synthetic_episode};
 use gra_repro::episode::{
     ReadOptions, RealDatasetParams, TrainingDataset, WriterOptions, build_real_dataset,

@@ -30,6 +30,29 @@ fn kind_name(file_type: std::fs::FileType) -> &'static str {
 /// The bytes of the regular file at `path`, refused (`InvalidInput`) if it is anything else
 /// or holds more than `max_bytes` (`what` names the file's kind in that message).
 pub fn read_regular(path: &Path, what: &str, max_bytes: u64) -> io::Result<Vec<u8>> {
+    let (file, len) = open_regular(path, what)?;
+    if len > max_bytes {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!("holds {len} bytes, more than the {max_bytes} {what} may hold"),
+        ));
+    }
+    let mut bytes = Vec::with_capacity(len as usize);
+    // A file that grows while it is read stops at the bound too.
+    file.take(max_bytes.saturating_add(1))
+        .read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > max_bytes {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!("grew past the {max_bytes} bytes {what} may hold while it was read"),
+        ));
+    }
+    Ok(bytes)
+}
+
+/// Opens `path` for reading if it is a regular file (a FIFO or device is refused before it is
+/// read, so a reader never blocks on one), with its length: what a streaming reader starts from.
+pub fn open_regular(path: &Path, what: &str) -> io::Result<(std::fs::File, u64)> {
     let file = {
         use std::os::unix::fs::OpenOptionsExt;
         std::fs::OpenOptions::new()
@@ -47,26 +70,29 @@ pub fn read_regular(path: &Path, what: &str, max_bytes: u64) -> io::Result<Vec<u
             ),
         ));
     }
-    if metadata.len() > max_bytes {
-        return Err(io::Error::new(
-            io::ErrorKind::InvalidInput,
-            format!(
-                "holds {} bytes, more than the {max_bytes} {what} may hold",
-                metadata.len()
-            ),
-        ));
+    Ok((file, metadata.len()))
+}
+
+/// What went wrong with a file, in words for the user (never a raw "(os error N)").
+pub fn io_reason(error: &io::Error) -> String {
+    use io::ErrorKind as K;
+    match error.kind() {
+        K::NotFound => "does not exist".into(),
+        K::PermissionDenied => "is not accessible (permission denied)".into(),
+        K::AlreadyExists => "already exists".into(),
+        K::IsADirectory => "is a folder, not a file".into(),
+        K::NotADirectory => "has a part that is a file, not a folder".into(),
+        K::DirectoryNotEmpty => "is a folder that is not empty".into(),
+        K::StorageFull => "cannot be written: the disk is full".into(),
+        K::ReadOnlyFilesystem => "cannot be written: the file system is read-only".into(),
+        _ => {
+            let text = error.to_string();
+            match text.find(" (os error ") {
+                Some(at) => text[..at].to_lowercase(),
+                None => text,
+            }
+        }
     }
-    let mut bytes = Vec::with_capacity(metadata.len() as usize);
-    // A file that grows while it is read stops at the bound too.
-    file.take(max_bytes.saturating_add(1))
-        .read_to_end(&mut bytes)?;
-    if bytes.len() as u64 > max_bytes {
-        return Err(io::Error::new(
-            io::ErrorKind::InvalidInput,
-            format!("grew past the {max_bytes} bytes {what} may hold while it was read"),
-        ));
-    }
-    Ok(bytes)
 }
 
 /// [`read_regular`] as UTF-8 text (`InvalidData` if it is not).

@@ -12,7 +12,9 @@
 //! folder, when one case runs past 10 s.
 
 use crate::fuzz_recipes::{apply as apply_text, mutation as text_mutation};
-use gra_repro::episode::mcap_writer::{ChunkCompression, WriterOptions, episode_to_mcap_bytes};
+use gra_repro::episode::recording::mcap_writer::{
+    ChunkCompression, WriterOptions, episode_to_mcap_bytes,
+};
 use gra_repro::episode::synthetic::{SyntheticSpec, synthetic_episode};
 use gra_repro::episode::{EpisodeMapping, ReadOptions, read_episode_bytes};
 use proptest::prelude::*;
@@ -284,7 +286,7 @@ fn mcap_seeds() -> Vec<Vec<u8>> {
             };
             let bytes = episode_to_mcap_bytes(
                 &episode,
-                gra_repro::episode::layout::DEFAULT_CAMERA,
+                gra_repro::episode::recording::layout::DEFAULT_CAMERA,
                 &options,
             )
             .unwrap();
@@ -359,8 +361,8 @@ fn rosbag2_metadata_reader() {
             |changes| {
                 std::fs::write(bag.join("metadata.yaml"), apply_text(METADATA, &changes)).unwrap();
                 for result in [
-                    gra_repro::episode::rosbag2_folder::rosbag2_files(&bag).map(|_| ()),
-                    gra_repro::episode::rosbag2_folder::outside_reference(&bag),
+                    gra_repro::episode::recording::rosbag2_folder::rosbag2_files(&bag).map(|_| ()),
+                    gra_repro::episode::recording::rosbag2_folder::outside_reference(&bag),
                 ] {
                     if let Err(error) = result {
                         let text = error.to_string();
@@ -375,7 +377,7 @@ fn rosbag2_metadata_reader() {
 
 /// A LeRobot dataset written by gra-repro, and its data file's path inside it.
 pub(crate) fn lerobot_seed(dir: &Path) -> PathBuf {
-    use gra_repro::episode::lerobot::writer::{ExportOptions, write_lerobot_dataset};
+    use gra_repro::episode::dataset::lerobot::writer::{ExportOptions, write_lerobot_dataset};
     let episodes: Vec<_> = (0..2)
         .map(|seed| {
             synthetic_episode(&SyntheticSpec {
@@ -416,8 +418,9 @@ fn lerobot_reader() {
                     &episodes_file
                 };
                 std::fs::write(target, mutate(&seeds[seed], &changes)).unwrap();
-                let result =
-                    gra_repro::episode::lerobot::reader::read_lerobot_dataset(&dataset, None);
+                let result = gra_repro::episode::dataset::lerobot::reader::read_lerobot_dataset(
+                    &dataset, None,
+                );
                 std::fs::write(target, &seeds[seed]).unwrap();
                 if let Err(error) = result {
                     let text = error.to_string();

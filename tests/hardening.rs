@@ -443,9 +443,10 @@ fn a_parquet_page_declaring_two_gigabytes_is_refused_without_allocating_them() {
             // zigzag(2^31) = 2^32: five bytes.
             bytes.splice(size_at..size_at + old, [0x80, 0x80, 0x80, 0x80, 0x10]);
             std::fs::write(&data_file, &bytes).unwrap();
-            let error = gra_repro::episode::lerobot::reader::read_lerobot_dataset(&dataset, None)
-                .unwrap_err()
-                .to_string();
+            let error =
+                gra_repro::episode::dataset::lerobot::reader::read_lerobot_dataset(&dataset, None)
+                    .unwrap_err()
+                    .to_string();
             assert!(error.contains("file-000.parquet"), "{error}");
             assert!(error.contains("declares"), "{error}");
         },

@@ -243,7 +243,7 @@ fn a_mapped_dataset_without_a_camera_fails_the_plan_at_the_node() {
 
 #[test]
 fn a_video_dataset_lerobot_wrote_enters_as_the_same_rows_but_for_the_frames() {
-    if !gra_repro::episode::lerobot::video::ffmpeg_runs() {
+    if !gra_repro::episode::dataset::lerobot::video::ffmpeg_runs() {
         assert!(
             std::env::var("GRA_REPRO_FFMPEG_TESTS").as_deref() != Ok("1"),
             "GRA_REPRO_FFMPEG_TESTS=1 but ffmpeg does not run"

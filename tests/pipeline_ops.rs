@@ -255,7 +255,9 @@ n_real = 2
             .map(|e| {
                 let actions = gra_repro::episode::episode_delta_actions(e);
                 (0..actions.len())
-                    .filter(|&t| !gra_repro::episode::real_dataset::is_idle_step(e, &actions, t))
+                    .filter(|&t| {
+                        !gra_repro::episode::dataset::real_dataset::is_idle_step(e, &actions, t)
+                    })
                     .count()
             })
             .sum();

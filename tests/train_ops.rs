@@ -6,7 +6,7 @@
 //! they should) and that a rebuild in a fresh store gives the same bytes on this machine.
 
 use crate::support::Project;
-use gra_repro::episode::action_chunks::episode_delta_actions;
+use gra_repro::episode::dataset::action_chunks::episode_delta_actions;
 use gra_repro::episode::{
     ChunkParams, RealDatasetParams, SynDatasetParams, SynVideo, TailRule, build_real_dataset,
     build_syn_dataset,

@@ -99,20 +99,23 @@ fn a_franka_realsense_bag_enters_the_pipeline_through_the_shipped_mapping() {
         "user_bag_check_passes",
         project.snapshot(&check_args("bags/demo_000", &camera, &mapping, &robot))
     );
-    // `info` on the folder: each split file in order (not snapshot: the text holds the
-    // rosbags version that wrote the files).
+    // `info` on the folder: one line per split file in order, then the folder summarized as
+    // one recording (not snapshot: the text holds the rosbags version that wrote the files).
     let info = project.run(&["episode", "info", "bags/demo_000"]);
     let text = String::from_utf8_lossy(&info.stdout);
     assert!(info.status.success(), "{text}");
     assert!(text.starts_with("bags/demo_000: rosbag2 folder, 2 file(s) in recording order"));
     let first = text.find("demo_000_0.mcap").expect("first file");
     assert!(text[first..].contains("demo_000_1.mcap"), "{text}");
+    // rosbags writes the whole metadata.yaml into each file's `rosbag2` metadata record: it is
+    // shown by its size, not printed.
+    assert!(!text.contains("rosbag2_bagfile_information"), "{text}");
     // rosbags' own reader opens the folder too, and reads the messages of both files.
     let per_file: Vec<u64> = (text.lines())
         .filter_map(|l| l.strip_prefix("messages:"))
         .map(|n| n.trim().parse().unwrap())
         .collect();
-    assert_eq!(per_file.len(), 2, "{text}");
+    assert_eq!(per_file.len(), 1, "{text}");
     let read = Command::new("python3")
         .args([
             "-c",

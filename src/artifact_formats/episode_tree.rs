@@ -4,8 +4,8 @@
 //! episode each), so a folder of real recordings with other names works the same way; a
 //! rosbag2 folder given as the tree itself is one episode.
 
-use super::{FormatError, sorted_entries};
-use crate::episode::rosbag2_folder::is_rosbag2_folder;
+use super::FormatError;
+use crate::episode::recording::folder;
 use crate::episode::{
     Episode, ReadOptions, ReadSetup, WriterOptions, episode_to_mcap_bytes, read_recording,
 };
@@ -24,25 +24,31 @@ pub fn write_episode_file(
     options: &WriterOptions,
 ) -> Result<(), FormatError> {
     let path = dir.join(episode_file_name(index));
-    let bytes = episode_to_mcap_bytes(episode, crate::episode::layout::DEFAULT_CAMERA, options)
-        .map_err(|e| FormatError::new(&path, e.to_string()))?;
+    let bytes = episode_to_mcap_bytes(
+        episode,
+        crate::episode::recording::layout::DEFAULT_CAMERA,
+        options,
+    )
+    .map_err(|e| FormatError::new(&path, e.to_string()))?;
     std::fs::write(&path, bytes).map_err(|e| FormatError::io(&path, &e))
 }
 
 /// The recordings of `dir`, sorted by name: its `*.mcap` files and rosbag2 folders, or `dir`
 /// itself when it is a rosbag2 folder.
 pub fn episode_files(dir: &Path) -> Result<Vec<PathBuf>, FormatError> {
-    if is_rosbag2_folder(dir) {
-        return Ok(vec![dir.to_path_buf()]);
-    }
-    let files: Vec<PathBuf> = sorted_entries(dir)?
-        .into_iter()
-        .filter(|p| p.extension().is_some_and(|e| e == "mcap") || is_rosbag2_folder(p))
-        .collect();
+    let files = folder::recordings(dir).map_err(|e| FormatError::io(dir, &e))?;
     if files.is_empty() {
         return Err(FormatError::new(
             dir,
-            "holds no episode (no `*.mcap` file, no rosbag2 folder with `metadata.yaml`)",
+            match folder::nested_note(dir) {
+                Some(note) => format!(
+                    "holds no episode of its own: {note}\n\nhint: {}",
+                    folder::NESTED_HINT
+                ),
+                None => "holds no episode (no `*.mcap` file, no rosbag2 folder with \
+                         `metadata.yaml`)"
+                    .to_string(),
+            },
         ));
     }
     Ok(files)

@@ -1,57 +1,36 @@
-//! Teleoperation episodes: the in-memory form of one episode on the control clock, its MCAP
-//! layout, actions, normalization, chunks and training datasets.
+//! Teleoperation episodes. Two sides around one in-memory form:
+//!
+//! - [`recording`]: robot logs on disk. MCAP files and rosbag2 folders read in one streaming
+//!   pass through a mapping (which topic plays which role) and written with deterministic
+//!   bytes; CDR and the ROS 2 messages, joint selection, TF and calibration, resampling onto
+//!   the control clock, `episode check` and `episode info`.
+//! - [`dataset`]: what training reads. Rows of frame, chunk, waypoints and state; action
+//!   chunks and OpenVLA-OFT's normalization; the real and generated training datasets and their
+//!   binary file; episode-level splits; LeRobot datasets in and out.
+//!
+//! Both share what is here: an [`Episode`] on the control clock, its [`EpisodeError`], and a
+//! deterministic [`synthetic`] episode for tests and benchmarks. The re-exports below are the
+//! names other layers use, so they do not depend on which side a type lives on.
 
-pub mod action_chunks;
-pub mod action_normalization;
-pub mod calibration_check;
-pub mod calibration_file;
-pub mod cdr;
-pub mod dataset_split;
-pub mod episode_check;
+pub mod dataset;
 pub mod error;
-pub mod frame_codec;
-pub mod frame_resize;
-pub mod hamer_import;
-pub mod joint_selection;
-pub mod layout;
-pub mod lerobot;
-pub mod mapping;
-pub mod mcap_info;
-pub mod mcap_reader;
-pub mod mcap_scan;
-pub mod mcap_writer;
-pub mod proprio;
-pub mod real_dataset;
 pub mod recording;
-pub mod resample;
-pub mod robot_frames;
-pub mod ros2_messages;
-pub mod rosbag2_folder;
-pub mod syn_dataset;
 pub mod synthetic;
-pub mod tf_tree;
-pub mod training_dataset;
 
-pub use action_chunks::{ChunkParams, TailRule, episode_delta_actions};
-pub use action_normalization::{ActionStats, GripperMode, NormalizationParams};
-pub use dataset_split::{EpisodeSplit, split_episodes};
-pub use episode_check::{
-    CheckReport, Problem, check_episode, check_episode_bytes, check_recording,
+pub use dataset::{
+    ActionStats, ChunkParams, DatasetInfo, DatasetKind, EpisodeSplit, GripperMode,
+    NormalizationParams, RealDataset, RealDatasetParams, SynDataset, SynDatasetParams, SynVideo,
+    TailRule, TrainingDataset, build_real_dataset, build_syn_dataset, episode_delta_actions,
+    split_episodes,
 };
+pub use dataset::{action_chunks, action_normalization, frame_resize, proprio};
 pub use error::{EpisodeError, LogPlace};
-pub use hamer_import::{HamerImportParams, ImportedHandVideo, import_hamer_dir};
-pub use mapping::EpisodeMapping;
-pub use mcap_info::{McapInfo, mcap_info, mcap_info_bytes};
-pub use mcap_reader::{
-    GapPolicy, ReadOptions, ReadReport, ReadSetup, read_episode, read_episode_bytes, read_recording,
+pub use recording::{
+    CheckReport, ChunkCompression, EpisodeMapping, EpisodeWriter, FrameUse, GapPolicy,
+    Interpolation, McapInfo, PngEffort, Problem, ReadOptions, ReadReport, ReadSetup, ResampleRule,
+    WriterOptions, check_episode, check_episode_bytes, check_recording, episode_to_mcap_bytes,
+    mcap_info, mcap_info_bytes, read_episode, read_episode_bytes, read_recording, write_episode,
 };
-pub use mcap_writer::{
-    ChunkCompression, EpisodeWriter, PngEffort, WriterOptions, episode_to_mcap_bytes, write_episode,
-};
-pub use real_dataset::{RealDatasetParams, build_real_dataset};
-pub use resample::{Interpolation, ResampleRule};
-pub use syn_dataset::{SynDatasetParams, SynVideo, build_syn_dataset};
-pub use training_dataset::{DatasetInfo, DatasetKind, RealDataset, SynDataset, TrainingDataset};
 
 use crate::camera::Camera;
 use crate::image::RgbImage;

@@ -78,7 +78,7 @@ impl TypedOp for Source {
         };
         let digest = digest.map_err(|e| ParamsError::at("path", e.to_string()))?;
         if kind == "dir" {
-            crate::episode::rosbag2_folder::outside_reference(&path)
+            crate::episode::recording::rosbag2_folder::outside_reference(&path)
                 .map_err(|e| ParamsError::at("path", e.to_string()))?;
         }
         Ok(serde_json::json!({

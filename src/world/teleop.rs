@@ -251,8 +251,9 @@ mod tests {
             observation: &crate::world::evaluate::Observation<'_>,
         ) -> Result<Vec<[f64; 7]>, WorldError> {
             // Past the rows: stand still, the gripper held.
-            let still =
-                crate::episode::action_chunks::neutral_action(self.actions.last().expect("rows"));
+            let still = crate::episode::dataset::action_chunks::neutral_action(
+                self.actions.last().expect("rows"),
+            );
             Ok(vec![
                 self.actions.get(observation.step).copied().unwrap_or(still),
             ])

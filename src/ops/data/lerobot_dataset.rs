@@ -9,7 +9,7 @@
 use crate::artifact_formats::sources::{camera_from_bytes, robot_from_bytes};
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
-use crate::episode::lerobot::{
+use crate::episode::dataset::lerobot::{
     EXTRA_PATH, FeatureMapping, LeRobotError, MappedSetup, read_info, read_lerobot_dataset,
     read_mapped_lerobot_dataset,
 };

@@ -9,7 +9,7 @@ use crate::artifact_formats::sources::camera_from_bytes;
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
 use crate::episode::ReadOptions;
-use crate::episode::lerobot::{ExportOptions, write_lerobot_dataset};
+use crate::episode::dataset::lerobot::{ExportOptions, write_lerobot_dataset};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -42,7 +42,7 @@ fn default_horizon() -> usize {
     crate::geometry::DEFAULT_HORIZON
 }
 fn default_camera_name() -> String {
-    crate::episode::layout::DEFAULT_CAMERA.to_string()
+    crate::episode::recording::layout::DEFAULT_CAMERA.to_string()
 }
 fn default_robot_type() -> String {
     "franka_fr3".to_string()

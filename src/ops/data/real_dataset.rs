@@ -14,9 +14,11 @@ use crate::artifact_formats::episode_tree::read_recordings;
 use crate::artifact_formats::sources::{camera_from_bytes, robot_from_bytes};
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
+use crate::episode::frame_resize::resize_area;
 use crate::episode::{
-    EpisodeMapping, ReadOptions, ReadSetup, RealDatasetParams, build_real_dataset,
+    EpisodeMapping, FrameUse, ReadOptions, ReadSetup, RealDatasetParams, build_real_dataset,
 };
+use crate::image::RgbImage;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -154,10 +156,16 @@ impl TypedOp for RealDataset {
         };
         let dir = context.work_dir().join("episodes");
         context.materialize_input("episodes", &dir)?;
+        // Each frame is resized to the model's resolution as it is read, so the episodes
+        // hold the rows' frames, not the recording's: the same bytes as resizing later
+        // (`resize_area` of a frame already at the target size is the identity).
+        let (width, height) = (params.rows.image_width, params.rows.image_height);
+        let resize = move |frame: RgbImage| resize_area(&frame, width, height);
         let setup = ReadSetup {
             mapping: mapping.as_ref(),
             robot: robot.as_ref(),
             camera: Some(&camera),
+            frames: FrameUse::Map(&resize),
         };
         let user_path = context.input_source_path("episodes");
         let episodes = read_recordings(&dir, &params.read, &setup, params.n_real)
@@ -188,16 +196,27 @@ fn read_error(
     params: &Params,
 ) -> OpError {
     let too_few = error.detail.contains("were asked for");
+    // A folder error that carries its own fix (subfolders holding the recordings) keeps it.
+    let (mut error, own_hint) = match error.detail.split_once("\n\nhint: ") {
+        Some((detail, hint)) => {
+            let hint = hint.to_string();
+            (FormatError::new(&error.path, detail), Some(hint))
+        }
+        None => (error, None),
+    };
     match user_path {
         Some(user) => {
-            let error = error.within(dir, &user.display().to_string());
-            let hint = if too_few {
+            error = error.within(dir, &user.display().to_string());
+            let hint = if let Some(hint) = own_hint {
+                hint
+            } else if too_few {
                 "lower `n_real`, or add recordings to the folder".to_string()
             } else {
                 format!(
-                    "check a recording alone with `gra-repro episode check <FILE> --mapping \
+                    "check the recordings with `gra-repro episode check {} --mapping \
                      <MAPPING> --robot <URDF> --camera <CAMERA>{}`, which reports the same \
-                     problems",
+                     problems, one line per recording",
+                    user.display(),
                     if params.read.control_hz != 10.0 {
                         format!(" --control-hz {}", params.read.control_hz)
                     } else {
@@ -209,7 +228,9 @@ fn read_error(
         }
         None => {
             let error = OpError::new(error.within(dir, "episodes").to_string());
-            if too_few {
+            if let Some(hint) = own_hint {
+                error.with_hint(hint)
+            } else if too_few {
                 error.with_hint("record more episodes in the teleop node, or lower `n_real`")
             } else {
                 error

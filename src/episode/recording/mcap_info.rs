@@ -4,8 +4,8 @@
 //! serializes (for `--json`) and displays as a human summary. Times are nanoseconds as logged;
 //! a channel's rate is (messages − 1) / (last − first log time), the mean rate over its span.
 
-use super::error::EpisodeError;
-use super::mcap_scan::{ChunkView, scan_records};
+use super::mcap_scan::{ChunkView, McapSource, scan_source};
+use crate::episode::error::EpisodeError;
 use mcap::records::Record;
 use std::collections::BTreeMap;
 use std::fmt;
@@ -66,21 +66,24 @@ pub struct McapInfo {
 
 /// Reads `path` and summarises it.
 pub fn mcap_info(path: &Path) -> Result<McapInfo, EpisodeError> {
-    let bytes =
-        crate::user_files::read_regular(path, "an MCAP file", u64::MAX).map_err(|source| {
-            EpisodeError::Io {
-                file: path.to_path_buf(),
-                source,
-            }
-        })?;
-    mcap_info_bytes(&bytes, path)
+    let (_, len) = crate::user_files::open_regular(path, "an MCAP file").map_err(|source| {
+        EpisodeError::Io {
+            file: path.to_path_buf(),
+            source,
+        }
+    })?;
+    info_of(McapSource::File(path), len, path)
 }
 
 /// Summarises an MCAP held in memory; `file` names it.
 pub fn mcap_info_bytes(bytes: &[u8], file: &Path) -> Result<McapInfo, EpisodeError> {
+    info_of(McapSource::Bytes(bytes), bytes.len() as u64, file)
+}
+
+fn info_of(source: McapSource<'_>, file_bytes: u64, file: &Path) -> Result<McapInfo, EpisodeError> {
     let mut info = McapInfo {
         file: file.to_path_buf(),
-        file_bytes: bytes.len() as u64,
+        file_bytes,
         profile: String::new(),
         library: String::new(),
         messages: 0,
@@ -155,7 +158,7 @@ pub fn mcap_info_bytes(bytes: &[u8], file: &Path) -> Result<McapInfo, EpisodeErr
         }
         Ok(())
     };
-    scan_records(bytes, file, ChunkView::ChunksAndRecords, &mut visit)?;
+    scan_source(source, file, ChunkView::ChunksAndRecords, &mut visit)?;
     info.schemas = schemas.len();
     info.duration_ns = match (info.start_ns, info.end_ns) {
         (Some(s), Some(e)) => e - s,
@@ -175,7 +178,108 @@ pub fn mcap_info_bytes(bytes: &[u8], file: &Path) -> Result<McapInfo, EpisodeErr
     Ok(info)
 }
 
-fn human_bytes(bytes: u64) -> String {
+/// One summary of several files read as one recording (a rosbag2 folder's split files):
+/// channels merged by topic (messages summed, span and rate over all files), sizes and chunk
+/// statistics summed, `file` the folder.
+pub fn merged(folder: &Path, infos: &[McapInfo]) -> McapInfo {
+    let mut channels: BTreeMap<String, ChannelInfo> = BTreeMap::new();
+    let mut out = McapInfo {
+        file: folder.to_path_buf(),
+        file_bytes: 0,
+        profile: infos.first().map(|i| i.profile.clone()).unwrap_or_default(),
+        library: infos.first().map(|i| i.library.clone()).unwrap_or_default(),
+        messages: 0,
+        start_ns: infos.iter().filter_map(|i| i.start_ns).min(),
+        end_ns: infos.iter().filter_map(|i| i.end_ns).max(),
+        duration_ns: 0,
+        compression: BTreeMap::new(),
+        has_summary: !infos.is_empty() && infos.iter().all(|i| i.has_summary),
+        channels: Vec::new(),
+        schemas: 0,
+        attachments: Vec::new(),
+        metadata: BTreeMap::new(),
+    };
+    for info in infos {
+        out.file_bytes += info.file_bytes;
+        out.messages += info.messages;
+        out.schemas = out.schemas.max(info.schemas);
+        for (name, c) in &info.compression {
+            let entry = out.compression.entry(name.clone()).or_default();
+            entry.chunks += c.chunks;
+            entry.compressed_bytes += c.compressed_bytes;
+            entry.uncompressed_bytes += c.uncompressed_bytes;
+        }
+        out.attachments.extend(info.attachments.iter().cloned());
+        for (name, entries) in &info.metadata {
+            out.metadata
+                .entry(name.clone())
+                .or_insert_with(|| entries.clone());
+        }
+        for c in &info.channels {
+            let entry = channels
+                .entry(c.topic.clone())
+                .or_insert_with(|| ChannelInfo {
+                    id: c.id,
+                    messages: 0,
+                    first_log_time_ns: None,
+                    last_log_time_ns: None,
+                    rate_hz: None,
+                    ..c.clone()
+                });
+            entry.messages += c.messages;
+            entry.first_log_time_ns = entry
+                .first_log_time_ns
+                .into_iter()
+                .chain(c.first_log_time_ns)
+                .min();
+            entry.last_log_time_ns = entry
+                .last_log_time_ns
+                .into_iter()
+                .chain(c.last_log_time_ns)
+                .max();
+        }
+    }
+    out.duration_ns = match (out.start_ns, out.end_ns) {
+        (Some(s), Some(e)) => e - s,
+        _ => 0,
+    };
+    let mut channels: Vec<ChannelInfo> = channels.into_values().collect();
+    channels.sort_by_key(|c| c.id);
+    for c in &mut channels {
+        if let (Some(first), Some(last)) = (c.first_log_time_ns, c.last_log_time_ns)
+            && last > first
+        {
+            c.rate_hz = Some((c.messages - 1) as f64 / ((last - first) as f64 * 1e-9));
+        }
+    }
+    out.channels = channels;
+    out
+}
+
+/// A metadata value as shown: short ones whole, long or multi-line ones (rosbag2 stores its
+/// whole `metadata.yaml` as `serialized_metadata`) by their size.
+fn shown_value(value: &str) -> String {
+    let lines = value.lines().count();
+    if value.len() <= 80 && lines <= 1 {
+        value.to_string()
+    } else {
+        format!("({lines} lines, {} bytes; `--json` shows it)", value.len())
+    }
+}
+
+/// One line for a recording in a folder: size, messages, duration, topics.
+pub fn one_line(info: &McapInfo) -> String {
+    format!(
+        "{}: {}, {} messages, {:.3} s, {} topics",
+        info.file.display(),
+        human_bytes(info.file_bytes),
+        info.messages,
+        info.duration_ns as f64 * 1e-9,
+        info.channels.len()
+    )
+}
+
+pub fn human_bytes(bytes: u64) -> String {
     let b = bytes as f64;
     if b >= 1024.0 * 1024.0 {
         format!("{:.2} MiB", b / (1024.0 * 1024.0))
@@ -259,7 +363,9 @@ impl fmt::Display for McapInfo {
         }
         writeln!(f, "metadata:    {}", self.metadata.len())?;
         for (name, entries) in &self.metadata {
-            let text: Vec<String> = entries.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            let text: Vec<String> = (entries.iter())
+                .map(|(k, v)| format!("{k}={}", shown_value(v)))
+                .collect();
             writeln!(f, "\t{name}: {}", text.join(", "))?;
         }
         Ok(())
@@ -269,8 +375,10 @@ impl fmt::Display for McapInfo {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::episode::layout::*;
-    use crate::episode::mcap_writer::{ChunkCompression, WriterOptions, episode_to_mcap_bytes};
+    use crate::episode::recording::layout::*;
+    use crate::episode::recording::mcap_writer::{
+        ChunkCompression, WriterOptions, episode_to_mcap_bytes,
+    };
     use crate::episode::synthetic::{SyntheticSpec, synthetic_episode};
 
     #[test]

@@ -343,7 +343,7 @@ mod tests {
 
     #[test]
     fn the_shipped_mapping_parses_and_leaves_derived_roles_none() {
-        let text = include_str!("../../mappings/fr3_realsense_d435.toml");
+        let text = include_str!("../../../mappings/fr3_realsense_d435.toml");
         let mapping = EpisodeMapping::from_toml(text, Path::new("m.toml")).unwrap();
         assert_eq!(
             mapping.topic(Role::Image),

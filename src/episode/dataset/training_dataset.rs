@@ -18,7 +18,7 @@
 //! are decoded, the pixel column is used in place.
 
 use super::action_normalization::ActionStats;
-use super::error::EpisodeError;
+use crate::episode::error::EpisodeError;
 use std::path::Path;
 
 /// File magic and version.

@@ -17,7 +17,7 @@ use super::stats::{FeatureStats, image_stats, vector_stats};
 use super::*;
 use crate::camera::Camera;
 use crate::episode::Episode;
-use crate::episode::calibration_file::CameraCalibration;
+use crate::episode::recording::calibration_file::CameraCalibration;
 use crate::geometry::{project_path, waypoints_from_normalized};
 use arrow_array::builder::{ListBuilder, StringBuilder};
 use arrow_array::{ArrayRef, RecordBatch};
@@ -47,7 +47,7 @@ pub struct ExportOptions {
 impl Default for ExportOptions {
     fn default() -> Self {
         Self {
-            camera_name: crate::episode::layout::DEFAULT_CAMERA.to_string(),
+            camera_name: crate::episode::recording::layout::DEFAULT_CAMERA.to_string(),
             horizon: crate::geometry::DEFAULT_HORIZON,
             robot_type: None,
             data_files_size_in_mb: 100,
@@ -182,7 +182,7 @@ fn features(shape: &Shape, options: &ExportOptions) -> Features {
     let pose_names: Vec<String> = ["x_m", "y_m", "z_m", "qx", "qy", "qz", "qw"]
         .map(String::from)
         .to_vec();
-    let action_names: Vec<String> = crate::episode::layout::ACTION_LABEL
+    let action_names: Vec<String> = crate::episode::recording::layout::ACTION_LABEL
         .split(',')
         .map(String::from)
         .collect();

@@ -107,8 +107,8 @@ mod tests {
 
     #[test]
     fn a_scaled_copy_agrees_and_another_camera_does_not() {
-        let d435 = camera(include_str!("../../cameras/d435_third_person.toml"));
-        let sim = camera(include_str!("../../cameras/sim_overview.toml"));
+        let d435 = camera(include_str!("../../../cameras/d435_third_person.toml"));
+        let sim = camera(include_str!("../../../cameras/sim_overview.toml"));
         for (width, height) in [(64, 48), (32, 32)] {
             let small = crate::world::render::camera_at_resolution(&d435, width, height);
             assert!(compare_cameras(&small, &d435, &CalibrationTolerance::default()).is_empty());

@@ -2,7 +2,7 @@
 //! finger joints, `/robot_description` with its QoS, the base frame and the link transforms.
 
 use super::*;
-use crate::episode::mcap_reader::{ReadOptions, read_episode_bytes};
+use crate::episode::recording::mcap_reader::{ReadOptions, read_episode_bytes};
 use crate::episode::synthetic::{SyntheticSpec, synthetic_episode};
 use crate::robot::{FR3_URDF, Robot};
 

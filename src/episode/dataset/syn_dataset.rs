@@ -8,9 +8,9 @@
 
 use super::action_chunks::{ChunkParams, chunk_starts, normalized_chunk};
 use super::action_normalization::{ActionStats, NormalizationParams};
-use super::error::EpisodeError;
 use super::real_dataset::check_resolution;
 use super::training_dataset::{DatasetInfo, DatasetKind, SynDataset, TrainingDataset};
+use crate::episode::error::EpisodeError;
 use crate::geometry::{DEFAULT_HORIZON, waypoints_from_normalized};
 use crate::image::RgbImage;
 
@@ -219,7 +219,7 @@ mod tests {
             horizon: 2,
             chunk: ChunkParams {
                 length: 4,
-                tail: super::super::action_chunks::TailRule::Drop,
+                tail: crate::episode::dataset::action_chunks::TailRule::Drop,
             },
             ..Default::default()
         };

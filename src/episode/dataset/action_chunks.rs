@@ -7,9 +7,9 @@
 //! a chunk at every transition and fills past the end with the neutral action (no motion,
 //! gripper held at its last state).
 
-use super::Episode;
 use super::action_normalization::{ACTION_DIM, ActionStats};
-use super::error::EpisodeError;
+use crate::episode::Episode;
+use crate::episode::error::EpisodeError;
 
 /// What to do with chunks that would run past the episode's end.
 #[derive(
@@ -103,7 +103,7 @@ pub fn normalized_chunk(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::episode::action_normalization::NormalizationParams;
+    use crate::episode::dataset::action_normalization::NormalizationParams;
     use crate::episode::synthetic::{SyntheticSpec, synthetic_episode};
 
     #[test]

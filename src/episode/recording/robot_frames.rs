@@ -4,7 +4,7 @@
 //! per step on `/tf`, fixed ones once on `/tf_static`), as `robot_state_publisher` would
 //! publish them from the same URDF and joint states.
 //!
-//! The arm vector of an [`super::EpisodeStep`] is the chain from the root to the URDF's default
+//! The arm vector of an [`crate::episode::EpisodeStep`] is the chain from the root to the URDF's default
 //! tip link (its `*tcp` link). A prismatic joint off that chain is a finger: each finger moves
 //! half the measured opening (a mimic joint follows its master). Any other joint off the chain
 //! is not published (no project URDF has one). Units: metres, radians.

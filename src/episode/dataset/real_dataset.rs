@@ -8,13 +8,13 @@
 //! there), the current EE position (normalized image coordinates) and the robot state at t
 //! (`proprio`).
 
-use super::Episode;
 use super::action_chunks::{ChunkParams, chunk_starts, episode_delta_actions, normalized_chunk};
 use super::action_normalization::{ActionStats, NormalizationParams};
-use super::error::EpisodeError;
 use super::proprio::{PROPRIO_DIM, proprio_vector};
 use super::training_dataset::{DatasetInfo, DatasetKind, RealDataset, TrainingDataset};
 use crate::camera::Camera;
+use crate::episode::Episode;
+use crate::episode::error::EpisodeError;
 use crate::geometry::{
     DEFAULT_HORIZON, ImagePath, Waypoints, project_path, waypoints_from_normalized,
 };
@@ -213,8 +213,8 @@ pub fn build_real_dataset(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::episode::action_chunks::TailRule;
-    use crate::episode::frame_resize::resize_area;
+    use crate::episode::dataset::action_chunks::TailRule;
+    use crate::episode::dataset::frame_resize::resize_area;
     use crate::episode::synthetic::{SyntheticSpec, synthetic_episode};
 
     fn episodes() -> Vec<Episode> {

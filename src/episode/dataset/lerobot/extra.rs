@@ -8,7 +8,7 @@
 //! correctly rounded parser); LeRobot never opens the file (its reader reads `info.json`,
 //! `stats.json`, `tasks.parquet` and `meta/episodes/` by name).
 
-use crate::episode::calibration_file::CameraCalibration;
+use crate::episode::recording::calibration_file::CameraCalibration;
 
 /// The layout tag of the file.
 pub const EXTRA_FORMAT: &str = "gra-repro-lerobot/1";

@@ -9,12 +9,12 @@
 //! same episode and options, same file (single-threaded zstd, no wall clock).
 
 use super::calibration_file::{CalibrationFile, CameraCalibration};
-use super::error::EpisodeError;
 use super::layout::*;
 use super::robot_frames::{LinkTransform, RobotFrames};
 use super::ros2_messages::*;
-use super::{Episode, EpisodeMeta};
 use crate::camera::Camera;
+use crate::episode::error::EpisodeError;
+use crate::episode::{Episode, EpisodeMeta};
 use crate::image::RgbImage;
 use nalgebra::Isometry3;
 use std::collections::BTreeMap;

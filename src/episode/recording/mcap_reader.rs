@@ -16,23 +16,21 @@
 //! recording with any is one error listing them all ([`EpisodeError::Invalid`]; a single
 //! problem is returned as itself). `episode check` reports the same list.
 
-use super::calibration_check::compare_cameras;
-use super::error::EpisodeError;
-use super::frame_codec::{decode_frame, decode_raw_frame};
+use super::frame_pass::{FrameRequest, FrameUse, read_frames};
+use super::gather::{Joints, Part, Recording, Sample, gather_recording, place};
 use super::joint_selection::{finger_width, franka_fingers, select_arm};
 use super::layout::*;
 use super::mapping::{EpisodeMapping, Role};
-use super::recording::{Frame, Joints, Recording, Sample, gather_recording, place};
-use super::resample::{GapRun, Interpolation, Pick, ResampleRule, gap_runs, pick};
+use super::resample::{GapRun, Pick, ResampleRule};
 use super::robot_frames::finger_joint_names;
 use super::rosbag2_folder::{is_rosbag2_folder, rosbag2_files};
-use super::tf_tree::TfTree;
-use super::{Episode, EpisodeMeta, EpisodeStep};
 use crate::camera::Camera;
+use crate::episode::error::EpisodeError;
+use crate::episode::{Episode, EpisodeStep};
 use crate::image::RgbImage;
 use crate::robot::{Robot, SerialChain};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-use rayon::prelude::*;
+use clock::{gap_error, joints_at, pose_at, scalar_at};
+use nalgebra::Isometry3;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
@@ -86,6 +84,8 @@ pub struct ReadSetup<'a> {
     pub mapping: Option<&'a EpisodeMapping>,
     pub robot: Option<&'a Robot>,
     pub camera: Option<&'a Camera>,
+    /// What the steps hold of each frame (default: the recorded frame).
+    pub frames: FrameUse<'a>,
 }
 
 /// What the reader found and did, beside the episode.
@@ -116,9 +116,9 @@ pub fn read_episode(
     read_recording(path, options, &ReadSetup::default())
 }
 
-/// The files of a recording with their bytes: the file itself, or a rosbag2 folder's files in
-/// the order its `metadata.yaml` lists them.
-pub fn recording_parts(path: &Path) -> Result<Vec<(PathBuf, Vec<u8>)>, EpisodeError> {
+/// The files of a recording: the file itself, or a rosbag2 folder's files in the order its
+/// `metadata.yaml` lists them. They are read (streamed) later; here each must be a file.
+pub fn recording_parts(path: &Path) -> Result<Vec<Part<'static>>, EpisodeError> {
     let files = if is_rosbag2_folder(path) {
         rosbag2_files(path)?
     } else {
@@ -126,20 +126,25 @@ pub fn recording_parts(path: &Path) -> Result<Vec<(PathBuf, Vec<u8>)>, EpisodeEr
     };
     files
         .into_iter()
-        .map(
-            |file| match crate::user_files::read_regular(&file, "an MCAP file", u64::MAX) {
-                Ok(bytes) => Ok((file, bytes)),
-                Err(_) if file.is_dir() => Err(EpisodeError::BadMetadata {
-                    file: file.clone(),
-                    detail: format!(
-                        "a folder without `{}`: not a rosbag2 recording\n\nhint: give an MCAP \
-                         file or a rosbag2 folder (`ros2 bag record -s mcap`)",
+        .map(|file| match std::fs::metadata(&file) {
+            Ok(m) if m.is_dir() => Err(EpisodeError::BadMetadata {
+                detail: match super::folder::nested_note(&file) {
+                    Some(note) => format!(
+                        "a folder without `{}` whose {note}\n\nhint: {}",
+                        super::rosbag2_folder::METADATA_FILE,
+                        super::folder::NESTED_HINT
+                    ),
+                    None => format!(
+                        "a folder without `{}`: not a rosbag2 recording\n\nhint: give an \
+                         MCAP file or a rosbag2 folder (`ros2 bag record -s mcap`)",
                         super::rosbag2_folder::METADATA_FILE
                     ),
-                }),
-                Err(source) => Err(EpisodeError::Io { file, source }),
-            },
-        )
+                },
+                file,
+            }),
+            Ok(_) => Ok(Part::on_disk(file)),
+            Err(source) => Err(EpisodeError::Io { file, source }),
+        })
         .collect()
 }
 
@@ -159,13 +164,16 @@ pub fn read_episode_bytes(
     file: &Path,
     options: &ReadOptions,
 ) -> Result<(Episode, ReadReport), EpisodeError> {
-    let parts = [(file.to_path_buf(), bytes.to_vec())];
+    let parts = [Part {
+        file: file.to_path_buf(),
+        bytes: Some(bytes),
+    }];
     read_parts(&parts, file, options, &ReadSetup::default())
 }
 
 /// Reads the files of one recording; `label` (the file or folder) names it in errors.
 pub fn read_parts(
-    parts: &[(PathBuf, Vec<u8>)],
+    parts: &[Part<'_>],
     label: &Path,
     options: &ReadOptions,
     setup: &ReadSetup<'_>,
@@ -185,7 +193,7 @@ pub fn read_parts(
         }
     };
     let recording = gather_recording(parts, label, mapping)?;
-    Assembly::new(recording, label, options, setup, mapping).run()
+    Assembly::new(recording, parts, label, options, setup, mapping).run()
 }
 
 /// A stream's arm joints and finger width after selection by name.
@@ -198,6 +206,7 @@ struct JointStreams {
 /// The assembly of one recording: checks, derivations and resampling, collecting problems.
 struct Assembly<'a> {
     g: Recording,
+    parts: &'a [Part<'a>],
     label: &'a Path,
     options: &'a ReadOptions,
     setup: &'a ReadSetup<'a>,
@@ -206,39 +215,10 @@ struct Assembly<'a> {
     derived: Vec<String>,
 }
 
-fn lerp(a: f64, b: f64, w: f64) -> f64 {
-    a + (b - a) * w
-}
-
-fn times<T>(samples: &[Sample<T>]) -> Vec<u64> {
-    samples.iter().map(|s| s.log_time_ns).collect()
-}
-
-/// Sorts a stream by log time and checks that its sensor clock advances with it.
-fn sort_and_check<T>(
-    samples: &mut [Sample<T>],
-    file: &Path,
-    topic: &str,
-) -> Result<(), EpisodeError> {
-    samples.sort_by_key(|s| s.log_time_ns);
-    for pair in samples.windows(2) {
-        let (a, b) = (&pair[0], &pair[1]);
-        let stamps_stall = matches!((a.stamp_ns, b.stamp_ns), (Some(x), Some(y)) if y <= x);
-        if stamps_stall || a.log_time_ns == b.log_time_ns {
-            return Err(EpisodeError::NonMonotonicClock {
-                file: file.to_path_buf(),
-                place: place(topic, b.log_time_ns),
-                previous_stamp_ns: a.stamp_ns.unwrap_or(a.log_time_ns),
-                stamp_ns: b.stamp_ns.unwrap_or(b.log_time_ns),
-            });
-        }
-    }
-    Ok(())
-}
-
 impl<'a> Assembly<'a> {
     fn new(
         g: Recording,
+        parts: &'a [Part<'a>],
         label: &'a Path,
         options: &'a ReadOptions,
         setup: &'a ReadSetup<'a>,
@@ -246,6 +226,7 @@ impl<'a> Assembly<'a> {
     ) -> Self {
         Self {
             g,
+            parts,
             label,
             options,
             setup,
@@ -264,53 +245,6 @@ impl<'a> Assembly<'a> {
             file: self.file(),
             detail,
         });
-    }
-
-    /// Every mapped topic must be present with messages; a missing one names the present
-    /// topics of its type ("map it with …").
-    fn check_presence(&mut self) {
-        for (role, topic) in self.mapping.mapped_roles() {
-            if self.g.counts.get(topic).copied().unwrap_or(0) > 0 {
-                continue;
-            }
-            let mapped: BTreeSet<&str> = self
-                .mapping
-                .mapped_roles()
-                .iter()
-                .map(|(_, t)| *t)
-                .collect();
-            let candidates = self
-                .g
-                .candidates(role)
-                .into_iter()
-                .filter(|t| !mapped.contains(t.as_str()))
-                .collect();
-            self.problems.push(EpisodeError::MissingTopic {
-                file: self.file(),
-                topic: topic.to_string(),
-                available: self.g.topics(),
-                role: self.setup.mapping.map(|_| role.key()),
-                candidates,
-            });
-        }
-    }
-
-    /// The robot for names and FK: the recipe's, else the episode's attachment.
-    fn robot(&self) -> Option<Robot> {
-        if let Some(robot) = self.setup.robot {
-            return Some(robot.clone());
-        }
-        Robot::from_urdf_str(self.g.urdf.as_deref()?).ok()
-    }
-
-    /// The FK chain to the TCP, or why there is none.
-    fn chain(&self, robot: Option<&Robot>) -> Result<SerialChain, String> {
-        let robot = robot.ok_or_else(|| {
-            "no URDF: the recording has no `robot.urdf` attachment and none was given".to_string()
-        })?;
-        let tip =
-            (self.mapping.joints.tip_link.as_deref()).unwrap_or_else(|| robot.default_tip_link());
-        robot.chain(tip).map_err(|e| e.to_string())
     }
 
     /// Selects the arm joints (and the finger width, when the gripper comes from the joints)
@@ -385,238 +319,6 @@ impl<'a> Assembly<'a> {
             });
         }
         out
-    }
-
-    /// The base frame: the mapping's, else the URDF's root link when TF places the camera
-    /// below it, else `base` (gra-repro's legacy frame).
-    fn base_frame(&self, tree: &TfTree, robot: Option<&Robot>, camera_frame: &str) -> String {
-        if let Some(base) = &self.mapping.frames.base {
-            return base.clone();
-        }
-        if let Some(robot) = robot {
-            let root = &robot.links[robot.root_link].name;
-            if tree.pose(root, camera_frame).is_some() {
-                return root.clone();
-            }
-        }
-        BASE_FRAME.to_string()
-    }
-
-    /// The recorded camera: intrinsics from camera_info, `base_T_camera` composed from TF (or
-    /// the calibration attachment), compared with the recipe's camera.
-    #[allow(non_snake_case)]
-    fn camera(&mut self, robot: Option<&Robot>) -> Option<Camera> {
-        let info_topic = self.mapping.topics.camera_info.clone();
-        let info = self.g.camera_info.clone()?;
-        let camera_frame = (self.mapping.frames.camera.clone())
-            .or_else(|| self.g.image_frame_id.clone().filter(|f| !f.is_empty()))
-            .unwrap_or_else(|| info.header.frame_id.clone());
-        let mut tree = TfTree::default();
-        for transforms in &self.g.transforms {
-            tree.extend(transforms);
-        }
-        let base = self.base_frame(&tree, robot, &camera_frame);
-        let from_file = (self.g.calibration.as_ref())
-            .and_then(|c| c.camera.iter().find(|c| c.name == self.options.camera))
-            .and_then(|c| c.to_camera())
-            .map(|c| c.base_T_camera);
-        let Some(base_T_camera) = tree.pose(&base, &camera_frame).or(from_file) else {
-            let above = tree.ancestors(&camera_frame);
-            self.bad_metadata(format!(
-                "no extrinsics for the camera: no TF chain {base} → {camera_frame} on [{}] \
-                 ({}), and no `{CALIBRATION_ATTACHMENT}` entry\n\nhint: record the camera \
-                 mount on `/tf_static` (e.g. fr3_link0 → camera_link → \
-                 camera_color_optical_frame), or set `[frames] base` and `[frames] camera` in \
-                 the mapping to the recorded frame names",
-                self.mapping.topics.tf.join(", "),
-                if above.is_empty() {
-                    format!("no transform has child `{camera_frame}`")
-                } else {
-                    format!("`{camera_frame}` hangs below {}", above.join(" → "))
-                }
-            ));
-            return None;
-        };
-        let mut distortion = [0.0; 5];
-        for (d, v) in distortion.iter_mut().zip(&info.d) {
-            *d = *v;
-        }
-        let (fx, cx, fy, cy) = (info.k[0], info.k[2], info.k[4], info.k[5]);
-        if [fx, fy, cx, cy]
-            .iter()
-            .chain(&distortion)
-            .any(|v| !v.is_finite())
-            || fx <= 0.0
-            || fy <= 0.0
-            || info.width == 0
-            || info.height == 0
-        {
-            self.bad_metadata(format!(
-                "`{info_topic}`: intrinsics not finite and positive"
-            ));
-            return None;
-        }
-        let camera = Camera {
-            width: info.width,
-            height: info.height,
-            fx,
-            fy,
-            cx,
-            cy,
-            distortion,
-            base_T_camera,
-        };
-        if let Some(recipe) = self.setup.camera {
-            for mismatch in compare_cameras(&camera, recipe, &self.mapping.tolerance) {
-                self.bad_metadata(format!(
-                    "calibration: {mismatch} (`{info_topic}` and TF {base} → \
-                     {camera_frame})\n\nhint: the recipe's camera file must be this rig's \
-                     calibration: give the right one, or widen the mapping's [tolerance]"
-                ));
-            }
-        }
-        Some(camera)
-    }
-
-    /// Task, instruction, id and success: the `episode` metadata record, else the instruction
-    /// topic and the mapping's fallbacks, the id from the file or folder name.
-    fn meta(&mut self) -> Option<EpisodeMeta> {
-        let metadata = self.g.metadata.clone().unwrap_or_default();
-        let fallback = &self.mapping.episode;
-        let task = match metadata.get("task").or(fallback.task.as_ref()) {
-            Some(task) => task.clone(),
-            None => {
-                self.derived.push("task (none)".into());
-                String::new()
-            }
-        };
-        let instruction = (self.g.instruction.clone())
-            .or_else(|| metadata.get("instruction").cloned())
-            .or_else(|| fallback.instruction.clone());
-        let Some(instruction) = instruction else {
-            self.bad_metadata(format!(
-                "no instruction: no `/instruction` message, no `{METADATA_NAME}` metadata \
-                 record with one, and none in the mapping\n\nhint: set `instruction = \"…\"` \
-                 in the mapping's [episode], the node's `instruction` or `episode check \
-                 --instruction`"
-            ));
-            return None;
-        };
-        let episode_id = match metadata.get("episode_id") {
-            Some(id) => id.clone(),
-            None => {
-                self.derived.push("episode_id".into());
-                self.label
-                    .file_stem()
-                    .map(|s| s.to_string_lossy().into_owned())
-                    .unwrap_or_default()
-            }
-        };
-        let success = match metadata.get("success").map(String::as_str) {
-            Some("true") => true,
-            Some("false") => false,
-            Some(other) => {
-                self.bad_metadata(format!(
-                    "metadata `success` is `{other}`, expected true or false"
-                ));
-                return None;
-            }
-            None => {
-                self.derived.push("success".into());
-                fallback.success
-            }
-        };
-        Some(EpisodeMeta {
-            task,
-            instruction,
-            episode_id,
-            success,
-        })
-    }
-
-    /// Sorts each stream by log time and checks its clock.
-    fn sort_streams(&mut self, joints: &mut JointStreams) {
-        let label = self.file();
-        let t = self.mapping.topics.clone();
-        let mut checks = Vec::new();
-        checks.push(sort_and_check(&mut self.g.images, &label, &t.image));
-        checks.push(sort_and_check(&mut joints.arm, &label, &t.joint_states));
-        joints.fingers.sort_by_key(|s| s.log_time_ns);
-        if let Some(topic) = &t.ee_pose {
-            checks.push(sort_and_check(&mut self.g.poses, &label, topic));
-        }
-        if let Some(topic) = &t.gripper {
-            checks.push(sort_and_check(&mut self.g.gripper, &label, topic));
-        }
-        if let Some(topic) = &t.action {
-            checks.push(sort_and_check(&mut self.g.actions, &label, topic));
-        }
-        self.problems
-            .extend(checks.into_iter().filter_map(Result::err));
-    }
-
-    /// The control clock: from the first to the last command when actions are recorded, else
-    /// over the span where every resampled stream has samples.
-    fn clock(&mut self, joints: &JointStreams) -> Option<(u64, Vec<u64>)> {
-        let period_ns = 1e9 / self.options.control_hz;
-        let (t0, t_end) = if self.mapping.topic(Role::Action).is_some() {
-            (
-                self.g.actions.first()?.log_time_ns,
-                self.g.actions.last()?.log_time_ns,
-            )
-        } else {
-            let mut spans = vec![span(&self.g.images)?, span(&joints.arm)?];
-            if self.mapping.topic(Role::EePose).is_some() {
-                spans.push(span(&self.g.poses)?);
-            }
-            if self.mapping.topic(Role::Gripper).is_some() {
-                spans.push(span(&self.g.gripper)?);
-            } else {
-                spans.push(span(&joints.fingers)?);
-            }
-            let start = spans.iter().map(|s| s.0).max()?;
-            let end = spans.iter().map(|s| s.1).min()?;
-            if end < start {
-                self.bad_metadata(format!(
-                    "the streams do not overlap in time (images {}–{} ns, joints {}–{} ns): \
-                     no control step has every stream",
-                    spans[0].0, spans[0].1, spans[1].0, spans[1].1
-                ));
-                return None;
-            }
-            (start, end)
-        };
-        let ticks = ((t_end - t0) as f64 / period_ns + 0.5).floor() + 1.0;
-        // A tick is kept only where every stream has a message near it, so a clock with far
-        // more ticks than the densest stream has messages is a corrupt log time (one message
-        // years away), not a recording: refused before the grid is allocated.
-        let densest = [
-            self.g.images.len(),
-            joints.arm.len(),
-            self.g.poses.len(),
-            self.g.gripper.len(),
-            self.g.actions.len(),
-        ]
-        .into_iter()
-        .max()
-        .unwrap_or(0);
-        let most = densest
-            .saturating_mul(MAX_TICKS_PER_MESSAGE)
-            .saturating_add(1024);
-        if ticks.is_nan() || ticks > most as f64 {
-            self.bad_metadata(format!(
-                "the streams span {} ns, {ticks:.0} control steps at {} Hz for at most \
-                 {densest} messages per stream: a log time is corrupt",
-                t_end - t0,
-                self.options.control_hz
-            ));
-            return None;
-        }
-        let ticks = ticks as usize;
-        let grid = (0..ticks)
-            .map(|k| t0 + (k as f64 * period_ns).round() as u64)
-            .collect();
-        Some((t0, grid))
     }
 
     fn run(mut self) -> Result<(Episode, ReadReport), EpisodeError> {
@@ -763,15 +465,7 @@ impl<'a> Assembly<'a> {
         let kept: Vec<usize> = (0..ticks).filter(|&k| picks.complete(k)).collect();
         let kept_set: BTreeSet<usize> = kept.iter().copied().collect();
         report.dropped_steps = (0..ticks).filter(|k| !kept_set.contains(k)).collect();
-        let image_topic = self.mapping.topics.image.clone();
-        let mut frames = match decode_frames(
-            &self.g,
-            &kept,
-            &picks.image,
-            camera,
-            &image_topic,
-            self.label,
-        ) {
+        let mut frames = match self.decode_frames(&kept, &picks.image, camera) {
             Ok(frames) => frames,
             Err(error) => {
                 problems.push(error);
@@ -820,54 +514,36 @@ impl<'a> Assembly<'a> {
         Some((steps, report))
     }
 
-    /// Resamples every stream onto the clock, recording each one's largest skew and its gaps.
-    fn resample_streams(
+    /// The frames the kept ticks show, each read and decoded once (the second pass) and
+    /// checked against the camera's size. The first bad frame is the error.
+    fn decode_frames(
         &self,
-        joints: &JointStreams,
-        grid: &[u64],
-        report: &mut ReadReport,
-    ) -> Picks {
-        let ticks = grid.len();
-        let rule = self.options.resample;
-        let mut resample = |topic: &str, stream_times: &[u64], interpolation: Interpolation| {
-            let picks: Vec<Option<Pick>> = grid
-                .iter()
-                .map(|&t| pick(stream_times, t, interpolation, rule.max_skew_ns))
-                .collect();
-            let skew = grid
-                .iter()
-                .zip(&picks)
-                .filter_map(|(&t, p)| p.map(|p| stream_times[p.nearest()].abs_diff(t)))
-                .max()
-                .unwrap_or(0);
-            report.max_skew_ns.insert(topic.to_string(), skew);
-            let holes: Vec<usize> = (0..ticks).filter(|&k| picks[k].is_none()).collect();
-            report.gaps.extend(gap_runs(topic, &holes));
-            picks
-        };
-        let t = &self.mapping.topics;
-        Picks {
-            image: resample(&t.image, &times(&self.g.images), Interpolation::Nearest),
-            joint: resample(&t.joint_states, &times(&joints.arm), rule.interpolation),
-            pose: match &t.ee_pose {
-                Some(topic) => resample(topic, &times(&self.g.poses), rule.interpolation),
-                None => vec![None; ticks],
-            },
-            pose_required: t.ee_pose.is_some(),
-            gripper: match &t.gripper {
-                Some(topic) => resample(topic, &times(&self.g.gripper), rule.interpolation),
-                None => resample(
-                    &format!("{} (fingers)", t.joint_states),
-                    &times(&joints.fingers),
-                    rule.interpolation,
-                ),
-            },
-            action: match &t.action {
-                Some(topic) => resample(topic, &times(&self.g.actions), Interpolation::Nearest),
-                None => vec![None; ticks],
-            },
-            action_required: t.action.is_some(),
+        kept: &[usize],
+        image_picks: &[Option<Pick>],
+        camera: &Camera,
+    ) -> Result<FrameCache, EpisodeError> {
+        // Sample index → (its message's ordinal → (sample, log time)), and each frame's uses.
+        let mut wanted: BTreeMap<usize, (usize, u64)> = BTreeMap::new();
+        let mut uses: BTreeMap<usize, usize> = BTreeMap::new();
+        for &k in kept {
+            if let Some(p) = image_picks[k] {
+                let sample = &self.g.images[p.nearest()];
+                wanted.insert(sample.value, (p.nearest(), sample.log_time_ns));
+                *uses.entry(p.nearest()).or_insert(0) += 1;
+            }
         }
+        let topic = &self.mapping.topics.image;
+        let schema = self.g.topic_types.get(topic).cloned().unwrap_or_default();
+        let request = FrameRequest {
+            parts: self.parts,
+            label: self.label,
+            topic,
+            schema: &schema,
+            size: (camera.width, camera.height),
+            frames: self.setup.frames,
+        };
+        let frames = read_frames(&request, &wanted)?;
+        Ok(FrameCache { frames, uses })
     }
 
     /// Message counts of the mapped topics read, and the names of the other topics.
@@ -887,16 +563,11 @@ impl<'a> Assembly<'a> {
     }
 }
 
-/// First and last log time of a stream.
-fn span<T>(samples: &[Sample<T>]) -> Option<(u64, u64)> {
-    Some((samples.first()?.log_time_ns, samples.last()?.log_time_ns))
-}
-
 /// The actions of a recording without an action topic: step t's command is the move from
 /// EE pose t to t+1 (`geometry::actions::delta_actions`, the paper's Δa in the base frame) with
 /// the gripper command 1 (open) when the width at t+1 is at least `open_above_m` (default: 90 %
 /// of the episode's largest width), else 0; the last step holds still with its own state.
-pub(super) fn derive_actions(steps: &mut [EpisodeStep], open_above_m: Option<f64>) {
+pub fn derive_actions(steps: &mut [EpisodeStep], open_above_m: Option<f64>) {
     let Some(widest) = steps.iter().map(|s| s.gripper_width_m).reduce(f64::max) else {
         return;
     };
@@ -920,28 +591,6 @@ pub(super) fn derive_actions(steps: &mut [EpisodeStep], open_above_m: Option<f64
     }
 }
 
-/// Each stream's pick per control tick (`None`: a gap, or a derived stream).
-struct Picks {
-    image: Vec<Option<Pick>>,
-    joint: Vec<Option<Pick>>,
-    pose: Vec<Option<Pick>>,
-    pose_required: bool,
-    gripper: Vec<Option<Pick>>,
-    action: Vec<Option<Pick>>,
-    action_required: bool,
-}
-
-impl Picks {
-    /// Whether every recorded stream has a sample at tick `k`.
-    fn complete(&self, k: usize) -> bool {
-        self.image[k].is_some()
-            && self.joint[k].is_some()
-            && (!self.pose_required || self.pose[k].is_some())
-            && self.gripper[k].is_some()
-            && (!self.action_required || self.action[k].is_some())
-    }
-}
-
 /// Decoded frames and how many kept ticks still use each.
 struct FrameCache {
     frames: BTreeMap<usize, RgbImage>,
@@ -961,113 +610,8 @@ impl FrameCache {
     }
 }
 
-/// The frames the kept ticks show, each decoded once (in parallel: the reader's dominant
-/// cost) and checked against the camera's size. The first bad frame is the error.
-fn decode_frames(
-    g: &Recording,
-    kept: &[usize],
-    image_picks: &[Option<Pick>],
-    camera: &Camera,
-    image: &str,
-    file: &Path,
-) -> Result<FrameCache, EpisodeError> {
-    let needed: BTreeSet<usize> = kept
-        .iter()
-        .filter_map(|&k| image_picks[k].map(Pick::nearest))
-        .collect();
-    let needed: Vec<usize> = needed.into_iter().collect();
-    let decoded: Vec<Result<RgbImage, EpisodeError>> = needed
-        .par_iter()
-        .map(|&i| {
-            let sample = &g.images[i];
-            let bad = |detail| EpisodeError::BadMessage {
-                file: file.to_path_buf(),
-                place: place(image, sample.log_time_ns),
-                detail,
-            };
-            let frame = match &sample.value {
-                Frame::Encoded(bytes) => decode_frame(bytes),
-                Frame::Raw {
-                    width,
-                    height,
-                    encoding,
-                    step,
-                    data,
-                } => decode_raw_frame(*width, *height, encoding, *step, data),
-            }
-            .map_err(bad)?;
-            if (frame.width, frame.height) != (camera.width, camera.height) {
-                return Err(bad(format!(
-                    "frame is {}×{}, camera_info says {}×{}",
-                    frame.width, frame.height, camera.width, camera.height
-                )));
-            }
-            Ok(frame)
-        })
-        .collect();
-    let mut frames: BTreeMap<usize, RgbImage> = BTreeMap::new();
-    for (i, frame) in needed.iter().zip(decoded) {
-        frames.insert(*i, frame?);
-    }
-    // How many ticks use each frame.
-    let mut uses: BTreeMap<usize, usize> = BTreeMap::new();
-    for &k in kept {
-        if let Some(p) = image_picks[k] {
-            *uses.entry(p.nearest()).or_insert(0) += 1;
-        }
-    }
-    Ok(FrameCache { frames, uses })
-}
-
-/// Joint positions at a pick: the sample, or the linear blend of two.
-fn joints_at(joints: &[Sample<Vec<f64>>], pick: Pick) -> Vec<f64> {
-    match pick {
-        Pick::At(i) => joints[i].value.clone(),
-        Pick::Between(i, w) => joints[i]
-            .value
-            .iter()
-            .zip(&joints[i + 1].value)
-            .map(|(&a, &b)| lerp(a, b, w))
-            .collect(),
-    }
-}
-
-/// End-effector pose at a pick: the sample, or lerped translation and slerped rotation.
-fn pose_at(poses: &[Sample<Isometry3<f64>>], pick: Pick) -> Isometry3<f64> {
-    match pick {
-        Pick::At(i) => poses[i].value,
-        Pick::Between(i, w) => {
-            let (a, b) = (&poses[i].value, &poses[i + 1].value);
-            let translation = a.translation.vector.lerp(&b.translation.vector, w);
-            // Slerp along the shorter arc; antipodal pairs (no unique arc) keep the nearer.
-            let rotation: UnitQuaternion<f64> = a
-                .rotation
-                .try_slerp(&b.rotation, w, 1e-9)
-                .unwrap_or(if w > 0.5 { b.rotation } else { a.rotation });
-            Isometry3::from_parts(Translation3::from(translation), rotation)
-        }
-    }
-}
-
-/// A scalar stream (gripper width) at a pick: the sample, or the linear blend of two.
-fn scalar_at(samples: &[Sample<f64>], pick: Pick) -> f64 {
-    match pick {
-        Pick::At(i) => samples[i].value,
-        Pick::Between(i, w) => lerp(samples[i].value, samples[i + 1].value, w),
-    }
-}
-
-/// The error for a gap run under `GapPolicy::Fail`, its times from the first tick.
-fn gap_error(run: &GapRun, grid: &[u64], t0: u64, rule: ResampleRule, file: &Path) -> EpisodeError {
-    EpisodeError::Gap {
-        file: file.to_path_buf(),
-        topic: run.topic.clone(),
-        from_ns: grid[run.first_step] - t0,
-        to_ns: grid[run.last_step] - t0,
-        missing_steps: run.last_step - run.first_step + 1,
-        max_skew_ns: rule.max_skew_ns,
-    }
-}
+mod clock;
+mod facts;
 
 #[cfg(test)]
 mod tests;

@@ -13,7 +13,7 @@
 //! returns its constant). The gripper is normalized with the others by default (the paper: all
 //! 7 dims in [−1, 1]); `GripperMode::Absolute` keeps OFT's absolute 1/0 gripper.
 
-use super::error::EpisodeError;
+use crate::episode::error::EpisodeError;
 
 /// Action dimensionality.
 pub const ACTION_DIM: usize = 7;

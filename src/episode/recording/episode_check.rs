@@ -8,8 +8,10 @@
 //! when the mapping supplies its facts). A file that is not readable MCAP at all (missing,
 //! truncated, bad CRC) is an `Err`: nothing else can be checked.
 
-use super::error::EpisodeError;
+use super::frame_pass::FrameUse;
+use super::gather::Part;
 use super::mcap_reader::{ReadOptions, ReadSetup, read_parts, read_recording};
+use crate::episode::error::EpisodeError;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -81,13 +83,18 @@ impl fmt::Display for CheckReport {
     }
 }
 
-/// Checks the recording at `path` (an MCAP file or a rosbag2 folder).
+/// Checks the recording at `path` (an MCAP file or a rosbag2 folder). Every frame the
+/// pipeline would use is decoded and checked, none is kept.
 pub fn check_recording(
     path: &Path,
     options: &ReadOptions,
     setup: &ReadSetup<'_>,
 ) -> Result<CheckReport, EpisodeError> {
-    report_of(path, options, setup, read_recording(path, options, setup))
+    let setup = ReadSetup {
+        frames: FrameUse::CheckOnly,
+        ..*setup
+    };
+    report_of(path, options, &setup, read_recording(path, options, &setup))
 }
 
 /// Checks an episode file of gra-repro's layout at `control_hz`.
@@ -109,8 +116,14 @@ pub fn check_episode_bytes(
         control_hz,
         ..Default::default()
     };
-    let setup = ReadSetup::default();
-    let parts = [(file.to_path_buf(), bytes.to_vec())];
+    let setup = ReadSetup {
+        frames: FrameUse::CheckOnly,
+        ..Default::default()
+    };
+    let parts = [Part {
+        file: file.to_path_buf(),
+        bytes: Some(bytes),
+    }];
     report_of(
         file,
         &options,
@@ -123,7 +136,7 @@ fn report_of(
     path: &Path,
     options: &ReadOptions,
     setup: &ReadSetup<'_>,
-    outcome: Result<(super::Episode, super::ReadReport), EpisodeError>,
+    outcome: Result<(crate::episode::Episode, crate::episode::ReadReport), EpisodeError>,
 ) -> Result<CheckReport, EpisodeError> {
     let image_topic = match setup.mapping {
         Some(mapping) => mapping.topics.image.clone(),
@@ -162,9 +175,11 @@ pub fn problem(error: &EpisodeError) -> Problem {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::episode::layout::*;
-    use crate::episode::mcap_writer::{EpisodeWriter, WriterOptions, episode_to_mcap_bytes};
-    use crate::episode::ros2_messages::{Ros2Type, encode_float64};
+    use crate::episode::recording::layout::*;
+    use crate::episode::recording::mcap_writer::{
+        EpisodeWriter, WriterOptions, episode_to_mcap_bytes,
+    };
+    use crate::episode::recording::ros2_messages::{Ros2Type, encode_float64};
     use crate::episode::synthetic::{SyntheticSpec, synthetic_episode};
 
     #[test]

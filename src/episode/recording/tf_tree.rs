@@ -70,7 +70,7 @@ impl TfTree {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::episode::ros2_messages::Header;
+    use crate::episode::recording::ros2_messages::Header;
 
     fn tf(parent: &str, child: &str, xyz: [f64; 3], q: [f64; 4]) -> TransformStamped {
         TransformStamped {

@@ -1,10 +1,11 @@
 //! Tests of the MCAP episode reader: round trips, damaged files, every refusal named.
 
 use super::*;
-use crate::episode::mcap_writer::{
+use crate::episode::recording::mcap_writer::{
     ChunkCompression, EpisodeWriter, WriterOptions, default_joint_names, episode_to_mcap_bytes,
 };
-use crate::episode::ros2_messages::*;
+use crate::episode::recording::resample::Interpolation;
+use crate::episode::recording::ros2_messages::*;
 use crate::episode::synthetic::{SyntheticSpec, synthetic_ee_pose, synthetic_episode};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

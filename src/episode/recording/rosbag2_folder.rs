@@ -13,7 +13,7 @@
 //! anything else at plan time ([`outside_reference`]). `metadata.yaml` itself is read only if
 //! it is a regular file of at most [`METADATA_MAX_BYTES`].
 
-use super::error::EpisodeError;
+use crate::episode::error::EpisodeError;
 use std::path::{Path, PathBuf};
 
 /// The name of rosbag2's metadata file.

@@ -1,15 +1,17 @@
-//! The one pass over a recording (one MCAP file, or the split files of a rosbag2 folder in
+//! The first pass over a recording (one MCAP file, or the split files of a rosbag2 folder in
 //! order): every message of a mapped topic decoded into its stream, the TF transforms, the
-//! attachments and the `episode` metadata. Nothing is fatal here except a file that is not
+//! attachments and the `episode` metadata. Frames are located, not held: an image sample is
+//! its message's ordinal on the image topic, and [`super::frame_pass`] reads the frames the
+//! control clock needs in a second pass, so the memory of a read does not grow with the bag. Nothing is fatal here except a file that is not
 //! MCAP: a mistyped topic, an undecodable message or a NaN becomes a problem (the first per
 //! topic and kind), and the pass goes on, so one read finds every problem.
 
 use super::calibration_file::{CalibrationFile, isometry};
-use super::error::{EpisodeError, LogPlace};
 use super::layout::*;
 use super::mapping::{EpisodeMapping, Role};
-use super::mcap_scan::{ChunkView, scan_records};
+use super::mcap_scan::{ChunkView, McapSource, scan_source};
 use super::ros2_messages::*;
+use crate::episode::error::{EpisodeError, LogPlace};
 use mcap::records::Record;
 use nalgebra::Isometry3;
 use std::collections::{BTreeMap, BTreeSet};
@@ -20,6 +22,25 @@ pub struct Sample<T> {
     pub log_time_ns: u64,
     pub stamp_ns: Option<u64>,
     pub value: T,
+}
+
+/// One file of a recording: read from disk, or bytes already in memory.
+pub struct Part<'a> {
+    pub file: PathBuf,
+    pub bytes: Option<&'a [u8]>,
+}
+
+impl Part<'_> {
+    pub fn on_disk(file: PathBuf) -> Self {
+        Part { file, bytes: None }
+    }
+
+    pub fn source(&self) -> McapSource<'_> {
+        match self.bytes {
+            Some(bytes) => McapSource::Bytes(bytes),
+            None => McapSource::File(&self.file),
+        }
+    }
 }
 
 /// A camera frame as recorded: encoded (PNG/JPEG) or raw pixels.
@@ -46,7 +67,10 @@ pub struct Recording {
     /// Topic → schema name of its first channel (every topic of the files).
     pub topic_types: BTreeMap<String, String>,
     pub counts: BTreeMap<String, usize>,
-    pub images: Vec<Sample<Frame>>,
+    /// Image samples; the value is the message's ordinal among the image topic's messages
+    /// in file order (every message counted, across the recording's files).
+    pub images: Vec<Sample<usize>>,
+    image_messages: usize,
     pub image_frame_id: Option<String>,
     pub camera_info: Option<CameraInfo>,
     /// Transforms per TF topic, in the mapping's order of TF topics.
@@ -110,7 +134,7 @@ fn roles_by_topic(mapping: &EpisodeMapping) -> BTreeMap<String, Vec<Role>> {
 
 /// Reads every file of the recording in order; `label` names the recording in problems.
 pub fn gather_recording(
-    parts: &[(PathBuf, Vec<u8>)],
+    parts: &[Part<'_>],
     label: &Path,
     mapping: &EpisodeMapping,
 ) -> Result<Recording, EpisodeError> {
@@ -119,7 +143,8 @@ pub fn gather_recording(
         transforms: vec![Vec::new(); mapping.topics.tf.len()],
         ..Default::default()
     };
-    for (file, bytes) in parts {
+    for part in parts {
+        let file = &part.file;
         // Schema and channel ids are per file.
         let mut schemas: BTreeMap<u16, (String, String)> = BTreeMap::new();
         let mut channels: BTreeMap<u16, String> = BTreeMap::new();
@@ -149,6 +174,9 @@ pub fn gather_recording(
                         });
                     };
                     *g.counts.entry(topic.clone()).or_insert(0) += 1;
+                    if *topic == mapping.topics.image {
+                        g.image_messages += 1;
+                    }
                     if !g.refused.contains(topic) {
                         store_message(&mut g, &roles, mapping, topic, header.log_time, data, label);
                     }
@@ -163,7 +191,7 @@ pub fn gather_recording(
             }
             Ok(())
         };
-        scan_records(bytes, file, ChunkView::RecordsOnly, &mut visit)?;
+        scan_source(part.source(), file, ChunkView::RecordsOnly, &mut visit)?;
     }
     if g.urdf.is_none() {
         g.urdf = g.robot_description.take();
@@ -290,13 +318,7 @@ fn store_role(
             g.images.push(Sample {
                 log_time_ns: t,
                 stamp_ns: Some(m.header.stamp_ns),
-                value: Frame::Raw {
-                    width: m.width,
-                    height: m.height,
-                    encoding: m.encoding,
-                    step: m.step,
-                    data: m.data.to_vec(),
-                },
+                value: g.image_messages - 1,
             });
         }
         Role::Image => {
@@ -306,7 +328,7 @@ fn store_role(
             g.images.push(Sample {
                 log_time_ns: t,
                 stamp_ns: Some(m.header.stamp_ns),
-                value: Frame::Encoded(m.data.to_vec()),
+                value: g.image_messages - 1,
             });
         }
         Role::CameraInfo => {

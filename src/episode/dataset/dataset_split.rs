@@ -2,8 +2,8 @@
 //! ChaCha8 RNG and the first ⌈round(n·fraction)⌉ go to validation, so frames of one episode are
 //! never on both sides (a frame-level split would leak near-duplicate neighbours).
 
-use super::error::EpisodeError;
 use super::training_dataset::TrainingDataset;
+use crate::episode::error::EpisodeError;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -61,7 +61,7 @@ impl TrainingDataset {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::episode::training_dataset::tests::toy;
+    use crate::episode::dataset::training_dataset::tests::toy;
 
     #[test]
     fn splits_are_disjoint_complete_and_seeded() {
