@@ -4,7 +4,10 @@
 //! topic) enters `data.real_dataset` through a `source` node and the shipped mapping, and
 //! `episode check` with the same mapping passes it; a wrong bag gets every problem in one
 //! report (exit 1, and the pipeline fails naming the user's file without storing anything for
-//! the node); an unreadable file is exit 2. Skipped with a printed reason when python3 lacks
+//! the node); an unreadable file is exit 2; a folder of good and bad bags is checked in one
+//! report; a bag without a mapping leads to `episode mapping-template`, whose mapping reads it;
+//! the rig with the fingers merged into `/joint_states` reads through the shipped mapping and
+//! reaches `data.lerobot_export` too. Skipped with a printed reason when python3 lacks
 //! rosbags or numpy, unless GRA_REPRO_PYTHON_TESTS=1 (CI) makes that a failure.
 
 use crate::pipeline_ops::build_in;
@@ -241,4 +244,127 @@ fn an_unreadable_recording_is_exit_2() {
     );
     let output = project.run(&check_args("bags/missing", &d435, &mapping, &robot));
     assert_eq!(output.status.code(), Some(2));
+}
+
+/// `episode check` and `info` of a folder as `data.real_dataset` reads it: five recordings,
+/// three valid (one a rig with the fingers merged into `/joint_states`, read through the
+/// shipped mapping's fallback) and two bad (a renamed topic, a cut file): one line each, the
+/// problems and fixes of the bad ones, a summary, exit 1.
+#[test]
+fn a_folder_of_three_good_and_two_bad_bags_is_checked_in_one_report() {
+    if !python_ready() {
+        return;
+    }
+    let project = Project::new();
+    write_bag(&project, "bags/a_good", "good");
+    write_bag(&project, "bags/b_merged", "merged_fingers");
+    write_bag(&project, "bags/c_good", "good");
+    write_bag(&project, "bags/d_wrong", "wrong");
+    write_bag(&project, "bags/e_cut", "good");
+    let part = project.path().join("bags/e_cut/e_cut_1.mcap");
+    let bytes = std::fs::read(&part).unwrap();
+    std::fs::write(&part, &bytes[..bytes.len() / 2]).unwrap();
+    let mapping = format!("{ROOT}/mappings/fr3_realsense_d435.toml");
+    let robot = format!("{ROOT}/robots/fr3.urdf");
+    let d435 = format!("{ROOT}/cameras/d435_third_person.toml");
+    insta::assert_snapshot!(
+        "user_bag_folder_check",
+        project.snapshot(&check_args("bags", &d435, &mapping, &robot))
+    );
+    let mut args = check_args("bags", &d435, &mapping, &robot);
+    args.push("--json");
+    let output = project.run(&args);
+    assert_eq!(output.status.code(), Some(1));
+    let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(
+        (report["valid"].as_u64(), report["with_problems"].as_u64()),
+        (Some(3), Some(2))
+    );
+    assert_eq!(report["recordings"].as_array().unwrap().len(), 5);
+    // `info` of the folder: one line per recording and a total (the cut one fails it: exit 2).
+    std::fs::remove_dir_all(project.path().join("bags/e_cut")).unwrap();
+    let info = project.run(&["episode", "info", "bags"]);
+    let text = String::from_utf8_lossy(&info.stdout);
+    assert!(info.status.success(), "{text}");
+    assert_eq!(text.lines().count(), 5, "{text}");
+    assert!(
+        text.lines().last().unwrap().starts_with("4 recording(s), "),
+        "{text}"
+    );
+    // Per-episode folders one level too deep are named, with the fix.
+    std::fs::create_dir_all(project.path().join("nested/ep0")).unwrap();
+    std::fs::rename(
+        project.path().join("bags/a_good"),
+        project.path().join("nested/ep0/a_good"),
+    )
+    .unwrap();
+    insta::assert_snapshot!(
+        "user_bag_nested_folder",
+        project.snapshot(&check_args("nested", &d435, &mapping, &robot))
+    );
+}
+
+/// A native bag checked without a mapping gets its topics by type and the commands that lead to
+/// one; the template it names, filled from the bag, reads it; the rig with the fingers merged
+/// into `/joint_states` reaches `data.real_dataset` and `data.lerobot_export` through the
+/// shipped mapping (its `gripper` fallback).
+#[test]
+fn a_mapping_template_reads_a_native_bag_and_lerobot_export_takes_the_mapping() {
+    if !python_ready() {
+        return;
+    }
+    let project = Project::new();
+    write_bag(&project, "bags/demo_000", "merged_fingers");
+    insta::assert_snapshot!(
+        "user_bag_without_mapping",
+        project.snapshot(&["episode", "check", "bags/demo_000"])
+    );
+    insta::assert_snapshot!(
+        "user_bag_mapping_template",
+        project.snapshot(&[
+            "episode",
+            "mapping-template",
+            "bags/demo_000",
+            "--out",
+            "m.toml"
+        ])
+    );
+    let robot = format!("{ROOT}/robots/fr3.urdf");
+    let d435 = format!("{ROOT}/cameras/d435_third_person.toml");
+    let output = project.run(&check_args("bags/demo_000", &d435, "m.toml", &robot));
+    let text = crate::support::render(project.path(), &output);
+    assert_eq!(output.status.code(), Some(0), "{text}");
+    // The template is not written over.
+    insta::assert_snapshot!(
+        "user_bag_mapping_template_exists",
+        project.snapshot(&[
+            "episode",
+            "mapping-template",
+            "bags/demo_000",
+            "--out",
+            "m.toml"
+        ])
+    );
+    let export = format!(
+        r#"
+[node.lerobot]
+op = "data.lerobot_export"
+in = {{ episodes = "bags.out", camera = "camera.out", mapping = "mapping.out", robot = "robot.out" }}
+task = "cube_pad"
+instruction = "{INSTRUCTION}"
+"#
+    );
+    let node = dataset_node("bags");
+    let built = build_in(project, &[node.as_str(), export.as_str()]);
+    let bytes = built.bytes("real", "dataset");
+    let dataset = TrainingDataset::from_bytes(&bytes, Path::new("dataset")).unwrap();
+    assert_eq!(dataset.info.episode_ids, vec!["demo_000".to_string()]);
+    let stats = dataset.info.action_stats.as_ref().unwrap();
+    assert_eq!((stats.min[6], stats.max[6]), (0.0, 1.0), "{stats:?}");
+    let lerobot = built.path("lerobot", "dataset");
+    assert!(
+        lerobot.join("meta/info.json").is_file(),
+        "{}",
+        lerobot.display()
+    );
 }

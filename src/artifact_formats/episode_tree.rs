@@ -72,6 +72,19 @@ pub fn read_recordings(
     setup: &ReadSetup<'_>,
     limit: Option<usize>,
 ) -> Result<Vec<Episode>, FormatError> {
+    read_recordings_with(dir, options, setup, limit, &mut |_, _| {})
+}
+
+/// [`read_recordings`], calling `on_read(recordings read, its steps)` after each recording.
+/// One recording is read at a time, so memory is one reader's bound plus what the episodes
+/// keep.
+pub fn read_recordings_with(
+    dir: &Path,
+    options: &ReadOptions,
+    setup: &ReadSetup<'_>,
+    limit: Option<usize>,
+    on_read: &mut dyn FnMut(usize, usize),
+) -> Result<Vec<Episode>, FormatError> {
     let files = episode_files(dir)?;
     if let Some(limit) = limit
         && limit > files.len()
@@ -84,10 +97,16 @@ pub fn read_recordings(
     let take = limit.unwrap_or(files.len());
     let mut episodes = Vec::with_capacity(take);
     let mut failures = Vec::new();
-    for file in &files[..take] {
+    for (done, file) in files[..take].iter().enumerate() {
         match read_recording(file, options, setup) {
-            Ok((episode, _)) => episodes.push(episode),
-            Err(error) => failures.push(error.to_string()),
+            Ok((episode, _)) => {
+                on_read(done + 1, episode.steps.len());
+                episodes.push(episode);
+            }
+            Err(error) => {
+                on_read(done + 1, 0);
+                failures.push(error.to_string());
+            }
         }
     }
     match failures.len() {

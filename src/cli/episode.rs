@@ -28,6 +28,7 @@
 use super::common::{CommandResult, EXIT_FAILED, Failure, json_text, print_data};
 use crate::camera::Camera;
 use crate::episode::recording::episode_check::problem;
+use crate::episode::recording::mapping_template::mapping_template;
 use crate::episode::recording::mcap_info::{self, McapInfo, mcap_info};
 use crate::episode::recording::rosbag2_folder::{is_rosbag2_folder, rosbag2_files};
 use crate::episode::recording::{CheckReport, folder};
@@ -77,6 +78,15 @@ pub enum EpisodeCommand {
         control_hz: f64,
         #[arg(long)]
         json: bool,
+    },
+    /// Write a reader mapping skeleton for a recording: each role filled with the present
+    /// topic of its message type, the other candidates in comments.
+    MappingTemplate {
+        /// An MCAP file or a rosbag2 folder (`metadata.yaml`).
+        bag: PathBuf,
+        /// Write the mapping to this new file (default: print it).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
 }
 
@@ -222,9 +232,51 @@ fn check_inputs(
     })
 }
 
+/// Writes `text` to the new file `path`, refusing one that exists; failures in words.
+fn write_new_file(path: &Path, text: &str) -> Result<(), Failure> {
+    use std::io::Write as _;
+    let failed = |e: std::io::Error| {
+        usage(format!(
+            "{}: {}{}",
+            path.display(),
+            crate::user_files::io_reason(&e),
+            if e.kind() == std::io::ErrorKind::AlreadyExists {
+                "\nhint: choose another `--out` file, or remove that one first"
+            } else {
+                ""
+            }
+        ))
+    };
+    let mut file = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(path)
+        .map_err(failed)?;
+    file.write_all(text.as_bytes()).map_err(failed)
+}
+
 fn episode_output(out: &mut String, command: &EpisodeCommand) -> CommandResult {
     match command {
         EpisodeCommand::Info { file, json } => info_output(out, file, *json),
+        EpisodeCommand::MappingTemplate { bag, out: target } => {
+            let text = mapping_template(bag).map_err(usage)?;
+            match target {
+                Some(path) => {
+                    write_new_file(path, &text)?;
+                    writeln!(
+                        out,
+                        "wrote {}: fill in what it leaves open, then `gra-repro episode check {} \
+                         --mapping {}`",
+                        path.display(),
+                        bag.display(),
+                        path.display()
+                    )
+                    .ok();
+                }
+                None => out.push_str(&text),
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         EpisodeCommand::Check {
             file,
             mapping,

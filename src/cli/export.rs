@@ -92,8 +92,23 @@ pub fn export(
             }
         }
     }
-    std::fs::create_dir_all(to)
-        .map_err(|e| Failure::Usage(format!("error: cannot create `{}`: {e}", to.display())))?;
+    if std::fs::metadata(to).is_ok_and(|m| !m.is_dir()) {
+        return Err(Failure::Usage(format!(
+            "error: `--to {}` is a file: export writes into a folder{}",
+            to.display(),
+            hint(Some(format!(
+                "give a folder (e.g. `--to {}.d`), or a path that does not exist yet",
+                to.display()
+            )))
+        )));
+    }
+    std::fs::create_dir_all(to).map_err(|e| {
+        Failure::Usage(format!(
+            "error: cannot create the folder `{}`: it {}",
+            to.display(),
+            crate::user_files::io_reason(&e)
+        ))
+    })?;
     let source = ExportSource {
         recipe: &file_name,
         node: node_name,

@@ -58,6 +58,7 @@ pub struct ResolveArgs {
 pub enum Command {
     /// Build a table (or a recipe) and print the result.
     Run {
+        /// A table (`tables/*.toml`), a figure or a recipe (`recipes/*.toml`).
         file: PathBuf,
         #[command(flatten)]
         resolve: ResolveArgs,
@@ -72,6 +73,7 @@ pub enum Command {
     },
     /// Show what would run, what is cached, and why.
     Plan {
+        /// A table (`tables/*.toml`), a figure or a recipe (`recipes/*.toml`).
         file: PathBuf,
         #[command(flatten)]
         resolve: ResolveArgs,
@@ -114,6 +116,7 @@ pub enum Command {
     /// Copy one output of a built node out of the store under its real name, with a
     /// provenance file beside it (`export recipe.toml teleop.episodes --to out/`).
     Export {
+        /// The recipe or table whose node's output is exported.
         file: PathBuf,
         /// `NODE.OUTPUT` of a recipe, `ROW/COLUMN.OUTPUT` or `table.OUTPUT` of a table.
         node_output: String,

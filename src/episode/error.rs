@@ -234,39 +234,7 @@ impl fmt::Display for EpisodeError {
                 available,
                 role,
                 candidates,
-            } => {
-                let what = match role {
-                    Some(role) => format!("topic `{topic}` (role `{role}`)"),
-                    None => format!("required topic `{topic}`"),
-                };
-                write!(
-                    f,
-                    "{}: {what} is missing; present topics: [{}]",
-                    show(file),
-                    available.join(", ")
-                )?;
-                match (role, candidates.as_slice()) {
-                    (Some(role), [first, ..]) => write!(
-                        f,
-                        "\n\nhint: map it with `{role} = \"{first}\"` in the mapping's [topics]{}",
-                        if candidates.len() > 1 {
-                            format!(" (topics of that type: {})", candidates.join(", "))
-                        } else {
-                            String::new()
-                        }
-                    ),
-                    (Some(role), []) => write!(
-                        f,
-                        "\n\nhint: record that topic, or name the recording's `{role}` topic in \
-                         the mapping's [topics] (docs/formats.md §1, \"Reading\")"
-                    ),
-                    (None, _) => write!(
-                        f,
-                        "\n\nhint: choose the camera with its topic, or see docs/formats.md for \
-                         the layout"
-                    ),
-                }
-            }
+            } => missing_topic(f, file, topic, available, *role, candidates),
             WrongSchema {
                 file,
                 topic,
@@ -325,25 +293,7 @@ impl fmt::Display for EpisodeError {
             BadDataset { file, detail } => {
                 write!(f, "{}: not a gra dataset file: {detail}", show(file))
             }
-            Invalid { file, problems } => {
-                write!(f, "{}: {} problems", show(file), problems.len())?;
-                for problem in problems {
-                    let place = problem.place();
-                    let (message, fix) = problem.message_and_fix();
-                    let at = match (&place.topic, place.log_time_ns) {
-                        (Some(t), Some(ns)) if !message.contains(&ns.to_string()) => {
-                            format!("{t} @ {ns} ns: ")
-                        }
-                        (Some(t), None) if !message.contains(t.as_str()) => format!("{t}: "),
-                        _ => String::new(),
-                    };
-                    write!(f, "\n  - {at}{message}")?;
-                    if let Some(fix) = fix {
-                        write!(f, "\n    fix: {fix}")?;
-                    }
-                }
-                Ok(())
-            }
+            Invalid { file, problems } => invalid(f, file, problems),
         }
     }
 }
@@ -355,4 +305,71 @@ impl std::error::Error for EpisodeError {
             _ => None,
         }
     }
+}
+
+/// `MissingTopic`'s text: the topic, the present ones, and the fix.
+fn missing_topic(
+    f: &mut fmt::Formatter<'_>,
+    file: &std::path::Path,
+    topic: &str,
+    available: &[String],
+    role: Option<&'static str>,
+    candidates: &[String],
+) -> fmt::Result {
+    let what = match role {
+        Some(role) => format!("topic `{topic}` (role `{role}`)"),
+        None => format!("required topic `{topic}`"),
+    };
+    write!(
+        f,
+        "{}: {what} is missing; present topics: [{}]",
+        show(file),
+        available.join(", ")
+    )?;
+    match (role, candidates) {
+        (Some(role), [first, ..]) => write!(
+            f,
+            "\n\nhint: map it with `{role} = \"{first}\"` in the mapping's [topics]{}",
+            if candidates.len() > 1 {
+                format!(" (topics of that type: {})", candidates.join(", "))
+            } else {
+                String::new()
+            }
+        ),
+        (Some(role), []) => write!(
+            f,
+            "\n\nhint: record that topic, or name the recording's `{role}` topic in \
+             the mapping's [topics] (docs/formats.md §1, \"Reading\")"
+        ),
+        (None, _) => write!(
+            f,
+            "\n\nhint: choose the camera with its topic, or see docs/formats.md for \
+             the layout"
+        ),
+    }
+}
+
+/// `Invalid`'s text: every problem with its place and fix.
+fn invalid(
+    f: &mut fmt::Formatter<'_>,
+    file: &std::path::Path,
+    problems: &[EpisodeError],
+) -> fmt::Result {
+    write!(f, "{}: {} problems", show(file), problems.len())?;
+    for problem in problems {
+        let place = problem.place();
+        let (message, fix) = problem.message_and_fix();
+        let at = match (&place.topic, place.log_time_ns) {
+            (Some(t), Some(ns)) if !message.contains(&ns.to_string()) => {
+                format!("{t} @ {ns} ns: ")
+            }
+            (Some(t), None) if !message.contains(t.as_str()) => format!("{t}: "),
+            _ => String::new(),
+        };
+        write!(f, "\n  - {at}{message}")?;
+        if let Some(fix) = fix {
+            write!(f, "\n    fix: {fix}")?;
+        }
+    }
+    Ok(())
 }

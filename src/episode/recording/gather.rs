@@ -132,6 +132,36 @@ fn roles_by_topic(mapping: &EpisodeMapping) -> BTreeMap<String, Vec<Role>> {
     roles
 }
 
+/// Every topic of the recording's channels with the schema name of its first channel (a pass
+/// that decodes no message: what a mapping's fallbacks are resolved against and a mapping
+/// template is filled from).
+pub fn topic_types(parts: &[Part<'_>]) -> Result<BTreeMap<String, String>, EpisodeError> {
+    let mut topics = BTreeMap::new();
+    for part in parts {
+        let mut schemas: BTreeMap<u16, String> = BTreeMap::new();
+        let mut visit = |record: &Record<'_>| -> Result<(), EpisodeError> {
+            match record {
+                Record::Schema { header, .. } => {
+                    schemas.insert(header.id, header.name.clone());
+                }
+                Record::Channel(channel) => {
+                    let schema = schemas.get(&channel.schema_id).cloned().unwrap_or_default();
+                    topics.entry(channel.topic.clone()).or_insert(schema);
+                }
+                _ => {}
+            }
+            Ok(())
+        };
+        scan_source(
+            part.source(),
+            &part.file,
+            ChunkView::RecordsOnly,
+            &mut visit,
+        )?;
+    }
+    Ok(topics)
+}
+
 /// Reads every file of the recording in order; `label` names the recording in problems.
 pub fn gather_recording(
     parts: &[Part<'_>],

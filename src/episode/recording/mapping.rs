@@ -42,6 +42,11 @@ pub struct TopicMapping {
     /// `tf2_msgs/msg/TFMessage` topics, composed into the chain base → camera (static first).
     #[serde(default = "default_tf_topics")]
     pub tf: Vec<String>,
+    /// Per role key, topics tried in order when the role's own topic is not in the recording
+    /// (one mapping for rigs that differ, e.g. the fingers on the gripper's topic or merged
+    /// into `/joint_states`). The first present one plays the role.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub fallbacks: std::collections::BTreeMap<String, Vec<String>>,
 }
 
 fn default_tf_topics() -> Vec<String> {
@@ -175,6 +180,17 @@ pub enum Role {
 }
 
 impl Role {
+    /// Every role, in listing order.
+    pub const ALL: [Role; 7] = [
+        Role::Image,
+        Role::CameraInfo,
+        Role::JointStates,
+        Role::EePose,
+        Role::Gripper,
+        Role::Action,
+        Role::Instruction,
+    ];
+
     /// The mapping key (`[topics] <key> = "…"`).
     pub fn key(self) -> &'static str {
         match self {
@@ -226,6 +242,7 @@ impl EpisodeMapping {
                 action: Some(layout::TOPIC_ACTION.into()),
                 instruction: Some(layout::TOPIC_INSTRUCTION.into()),
                 tf: vec![layout::TOPIC_TF_STATIC.into(), "/tf".into()],
+                fallbacks: Default::default(),
             },
             frames: FrameMapping {
                 base: None,
@@ -262,8 +279,48 @@ impl EpisodeMapping {
         Ok(mapping)
     }
 
+    /// The mapping for a recording whose topics are `present`: each role with fallbacks whose
+    /// own topic is absent takes the first fallback present (none present: unchanged, so the
+    /// missing topic is reported under its own name).
+    pub fn resolve(&self, present: &std::collections::BTreeSet<String>) -> Self {
+        let mut out = self.clone();
+        for role in Role::ALL {
+            let Some(fallbacks) = self.topics.fallbacks.get(role.key()) else {
+                continue;
+            };
+            if self.topic(role).is_some_and(|t| present.contains(t)) {
+                continue;
+            }
+            if let Some(found) = fallbacks.iter().find(|t| present.contains(t.as_str())) {
+                let t = &mut out.topics;
+                let found = found.clone();
+                match role {
+                    Role::Image => t.image = found,
+                    Role::CameraInfo => t.camera_info = found,
+                    Role::JointStates => t.joint_states = found,
+                    Role::EePose => t.ee_pose = Some(found),
+                    Role::Gripper => t.gripper = Some(found),
+                    Role::Action => t.action = Some(found),
+                    Role::Instruction => t.instruction = Some(found),
+                }
+            }
+        }
+        out
+    }
+
     /// The first problem, with the keys of the value that has it.
     fn validate(&self) -> Result<(), (Vec<&'static str>, String)> {
+        for key in self.topics.fallbacks.keys() {
+            if !Role::ALL.iter().any(|r| r.key() == key) {
+                return Err((
+                    vec!["topics", "fallbacks"],
+                    format!(
+                        "`[topics.fallbacks] {key}` is not a role: the roles are {}",
+                        Role::ALL.map(Role::key).join(", ")
+                    ),
+                ));
+            }
+        }
         for (key, topic) in [
             ("image", &self.topics.image),
             ("camera_info", &self.topics.camera_info),
@@ -322,18 +379,10 @@ impl EpisodeMapping {
 
     /// Every role with a topic, in listing order.
     pub fn mapped_roles(&self) -> Vec<(Role, &str)> {
-        [
-            Role::Image,
-            Role::CameraInfo,
-            Role::JointStates,
-            Role::EePose,
-            Role::Gripper,
-            Role::Action,
-            Role::Instruction,
-        ]
-        .into_iter()
-        .filter_map(|role| self.topic(role).map(|topic| (role, topic)))
-        .collect()
+        Role::ALL
+            .into_iter()
+            .filter_map(|role| self.topic(role).map(|topic| (role, topic)))
+            .collect()
     }
 }
 

@@ -17,7 +17,7 @@
 //! problem is returned as itself). `episode check` reports the same list.
 
 use super::frame_pass::{FrameRequest, FrameUse, read_frames};
-use super::gather::{Joints, Part, Recording, Sample, gather_recording, place};
+use super::gather::{Joints, Part, Recording, Sample, gather_recording, place, topic_types};
 use super::joint_selection::{finger_width, franka_fingers, select_arm};
 use super::layout::*;
 use super::mapping::{EpisodeMapping, Role};
@@ -192,6 +192,14 @@ pub fn read_parts(
             &layout
         }
     };
+    let resolved;
+    let mapping = match mapping.topics.fallbacks.is_empty() {
+        true => mapping,
+        false => {
+            resolved = mapping.resolve(&topic_types(parts)?.into_keys().collect());
+            &resolved
+        }
+    };
     let recording = gather_recording(parts, label, mapping)?;
     Assembly::new(recording, parts, label, options, setup, mapping).run()
 }
@@ -322,6 +330,12 @@ impl<'a> Assembly<'a> {
     }
 
     fn run(mut self) -> Result<(Episode, ReadReport), EpisodeError> {
+        if self.setup.mapping.is_none() && !self.any_layout_topic() {
+            // Not gra-repro's layout and no mapping: one problem that leads to the mapping,
+            // not one "missing" per layout topic.
+            let problem = self.needs_mapping();
+            return Err(self.fail(vec![problem]));
+        }
         self.check_presence();
         let robot = self.robot();
         let chain = self.chain(robot.as_ref());

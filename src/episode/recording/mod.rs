@@ -5,7 +5,8 @@
 //! - [`mcap_scan`]: the records of one MCAP file, read from disk a record at a time, chunks
 //!   decompressed (bounded), CRCs checked; every failure a typed error with its place.
 //! - [`cdr`], [`ros2_messages`]: the ROS 2 messages the layout uses, in CDR.
-//! - [`mapping`], [`layout`]: which topic plays which role; gra-repro's own layout.
+//! - [`mapping`], [`layout`]: which topic plays which role; gra-repro's own layout;
+//!   [`mapping_template`]: a mapping skeleton filled from a recording's topics.
 //! - [`gather`]: the pass over a recording's files into streams (frames located, not held).
 //! - [`mcap_reader`]: the streams assembled into an [`crate::episode::Episode`] on the control
 //!   clock, with [`joint_selection`], [`tf_tree`], [`calibration_file`],
@@ -28,6 +29,7 @@ pub mod gather;
 pub mod joint_selection;
 pub mod layout;
 pub mod mapping;
+pub mod mapping_template;
 pub mod mcap_info;
 pub mod mcap_reader;
 pub mod mcap_scan;

@@ -4,12 +4,12 @@
 //! datasets"). `gra-repro export TARGET NODE.dataset --to DIR` writes it out where LeRobot's
 //! `LeRobotDataset(repo_id, root=DIR)` opens it; `data.lerobot_dataset` reads it back in.
 
-use crate::artifact_formats::episode_tree::read_episode_tree;
+use super::episode_inputs::{check_source_mapping, read_input_episodes, recording_inputs};
 use crate::artifact_formats::sources::camera_from_bytes;
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
-use crate::episode::ReadOptions;
 use crate::episode::dataset::lerobot::{ExportOptions, write_lerobot_dataset};
+use crate::episode::{ReadOptions, ReadSetup};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -36,6 +36,14 @@ pub struct Params {
     /// How the MCAP files are read (as `data.real_dataset` reads them).
     #[serde(default)]
     pub read: ReadOptions,
+    /// The task of recordings without an `episode` metadata record (overrides the mapping's
+    /// `[episode] task`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub task: Option<String>,
+    /// The instruction of recordings without an `/instruction` topic or metadata record
+    /// (overrides the mapping's `[episode] instruction`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instruction: Option<String>,
 }
 
 fn default_horizon() -> usize {
@@ -65,7 +73,9 @@ impl TypedOp for LeRobotExport {
     }
 
     fn signature(_params: &Params) -> Signature {
-        Signature::new(&["episodes", "camera"], &["dataset"]).trees(&["dataset"])
+        Signature::new(&["episodes", "camera"], &["dataset"])
+            .with_optional(&["mapping", "robot"])
+            .trees(&["dataset"])
     }
 
     fn output_items(params: &Params) -> BTreeMap<String, usize> {
@@ -81,7 +91,11 @@ impl TypedOp for LeRobotExport {
         params: &Params,
         inputs: &BTreeMap<String, Producer<'_>>,
     ) -> Result<(), ParamsError> {
-        crate::ops::plan_checks::at_most_recorded(params.n_real, "n_real", "episodes", inputs)
+        crate::ops::plan_checks::at_most_recorded(params.n_real, "n_real", "episodes", inputs)?;
+        if let Some(robot) = crate::ops::plan_checks::source_robot("robot", inputs) {
+            robot?;
+        }
+        check_source_mapping(inputs)
     }
 
     fn check(params: &Params, _context: &PrepareContext) -> Result<serde_json::Value, ParamsError> {
@@ -114,10 +128,20 @@ impl TypedOp for LeRobotExport {
 
     fn run(params: &Params, context: &mut RunContext<'_>) -> Result<(), OpError> {
         let camera = camera_from_bytes(&context.input_bytes("camera")?, "camera")?;
-        let dir = context.work_dir().join("episodes");
-        context.materialize_input("episodes", &dir)?;
-        let episodes = read_episode_tree(&dir, &params.read, params.n_real)
-            .map_err(|e| OpError::new(e.within(&dir, "episodes").to_string()))?;
+        let (mapping, robot) = recording_inputs(
+            context,
+            &params.read.camera,
+            params.task.as_ref(),
+            params.instruction.as_ref(),
+        )?;
+        // The recipe's camera is not imposed on the recording here (the dataset carries the
+        // recorded one), as before; the frames are kept whole for the dataset's PNGs.
+        let setup = ReadSetup {
+            mapping: mapping.as_ref(),
+            robot: robot.as_ref(),
+            ..Default::default()
+        };
+        let episodes = read_input_episodes(context, &params.read, &setup, params.n_real)?;
         let out = context.work_dir().join("dataset");
         let options = ExportOptions {
             camera_name: params.camera_name.clone(),

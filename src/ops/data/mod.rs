@@ -1,6 +1,7 @@
 //! `data.*`: ops that build training data: the real and synthetic datasets, the HaMeR
 //! importer, IDM pseudo-labels, and LeRobot datasets out and in (docs/formats.md).
 
+pub mod episode_inputs;
 pub mod import_hamer;
 pub mod lerobot_dataset;
 pub mod lerobot_export;

@@ -9,20 +9,16 @@
 //! validated as `gra-repro episode check` validates it, and all problems of all recordings
 //! are one error naming the user's files.
 
-use crate::artifact_formats::FormatError;
-use crate::artifact_formats::episode_tree::read_recordings;
-use crate::artifact_formats::sources::{camera_from_bytes, robot_from_bytes};
+use super::episode_inputs::{check_source_mapping, read_input_episodes, recording_inputs};
+use crate::artifact_formats::sources::camera_from_bytes;
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
 use crate::episode::frame_resize::resize_area;
-use crate::episode::{
-    EpisodeMapping, FrameUse, ReadOptions, ReadSetup, RealDatasetParams, build_real_dataset,
-};
+use crate::episode::{FrameUse, ReadOptions, ReadSetup, RealDatasetParams, build_real_dataset};
 use crate::image::RgbImage;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::path::Path;
 
 #[derive(Clone, Debug, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -49,39 +45,6 @@ pub struct Params {
 }
 
 pub struct RealDataset;
-
-/// The mapping of input `mapping` when a `source` node feeds it from a file, parsed at plan
-/// time so a bad mapping fails `plan` at the node.
-fn check_source_mapping(inputs: &BTreeMap<String, Producer<'_>>) -> Result<(), ParamsError> {
-    let Some(producer) = inputs.get("mapping") else {
-        return Ok(());
-    };
-    if producer.op != "source" || producer.local["kind"] != "file" {
-        return Ok(());
-    }
-    let Some(path) = producer.local["path"].as_str() else {
-        return Ok(());
-    };
-    let shown = producer.source_path().unwrap_or_else(|| path.into());
-    let text = std::fs::read_to_string(path).map_err(|e| ParamsError {
-        path: Vec::new(),
-        message: format!("input `mapping` (`{}`): {e}", shown.display()),
-        hint: None,
-    })?;
-    EpisodeMapping::from_toml(&text, &shown)
-        .map(|_| ())
-        .map_err(|e| {
-            let (message, hint) = match e.split_once("\n\nhint: ") {
-                Some((m, h)) => (m.to_string(), Some(h.to_string())),
-                None => (e, None),
-            };
-            ParamsError {
-                path: Vec::new(),
-                message: format!("input `mapping`: {message}"),
-                hint,
-            }
-        })
-}
 
 impl TypedOp for RealDataset {
     type Params = Params;
@@ -128,34 +91,12 @@ impl TypedOp for RealDataset {
 
     fn run(params: &Params, context: &mut RunContext<'_>) -> Result<(), OpError> {
         let camera = camera_from_bytes(&context.input_bytes("camera")?, "camera")?;
-        let mut mapping = match context.has_input("mapping") {
-            true => {
-                let name = context
-                    .input_source_path("mapping")
-                    .map_or("mapping".to_string(), |p| p.display().to_string());
-                let text = String::from_utf8(context.input_bytes("mapping")?)
-                    .map_err(|_| OpError::new(format!("`{name}`: is not UTF-8 text")))?;
-                Some(EpisodeMapping::from_toml(&text, Path::new(&name)).map_err(OpError::new)?)
-            }
-            false => None,
-        };
-        if mapping.is_none() && (params.task.is_some() || params.instruction.is_some()) {
-            mapping = Some(EpisodeMapping::gra_layout(&params.read.camera));
-        }
-        if let Some(mapping) = &mut mapping {
-            if params.task.is_some() {
-                mapping.episode.task = params.task.clone();
-            }
-            if params.instruction.is_some() {
-                mapping.episode.instruction = params.instruction.clone();
-            }
-        }
-        let robot = match context.has_input("robot") {
-            true => Some(robot_from_bytes(&context.input_bytes("robot")?, "robot")?.1),
-            false => None,
-        };
-        let dir = context.work_dir().join("episodes");
-        context.materialize_input("episodes", &dir)?;
+        let (mapping, robot) = recording_inputs(
+            context,
+            &params.read.camera,
+            params.task.as_ref(),
+            params.instruction.as_ref(),
+        )?;
         // Each frame is resized to the model's resolution as it is read, so the episodes
         // hold the rows' frames, not the recording's: the same bytes as resizing later
         // (`resize_area` of a frame already at the target size is the identity).
@@ -167,9 +108,7 @@ impl TypedOp for RealDataset {
             camera: Some(&camera),
             frames: FrameUse::Map(&resize),
         };
-        let user_path = context.input_source_path("episodes");
-        let episodes = read_recordings(&dir, &params.read, &setup, params.n_real)
-            .map_err(|e| read_error(e, &dir, user_path.as_deref(), params))?;
+        let episodes = read_input_episodes(context, &params.read, &setup, params.n_real)?;
         let dataset = build_real_dataset(&episodes, &camera, &params.rows, None)?;
         context.log(format!(
             "{} rows from {} episodes",
@@ -184,57 +123,5 @@ impl TypedOp for RealDataset {
         context.put_output_bytes("dataset", &dataset.to_bytes())?;
         context.put_output_bytes("stats", stats.to_json().as_bytes())?;
         Ok(())
-    }
-}
-
-/// A read error naming the user's files (a `source` node's folder) or the input, with the
-/// hint that fits where the episodes come from.
-fn read_error(
-    error: FormatError,
-    dir: &Path,
-    user_path: Option<&Path>,
-    params: &Params,
-) -> OpError {
-    let too_few = error.detail.contains("were asked for");
-    // A folder error that carries its own fix (subfolders holding the recordings) keeps it.
-    let (mut error, own_hint) = match error.detail.split_once("\n\nhint: ") {
-        Some((detail, hint)) => {
-            let hint = hint.to_string();
-            (FormatError::new(&error.path, detail), Some(hint))
-        }
-        None => (error, None),
-    };
-    match user_path {
-        Some(user) => {
-            error = error.within(dir, &user.display().to_string());
-            let hint = if let Some(hint) = own_hint {
-                hint
-            } else if too_few {
-                "lower `n_real`, or add recordings to the folder".to_string()
-            } else {
-                format!(
-                    "check the recordings with `gra-repro episode check {} --mapping \
-                     <MAPPING> --robot <URDF> --camera <CAMERA>{}`, which reports the same \
-                     problems, one line per recording",
-                    user.display(),
-                    if params.read.control_hz != 10.0 {
-                        format!(" --control-hz {}", params.read.control_hz)
-                    } else {
-                        String::new()
-                    }
-                )
-            };
-            OpError::new(error.to_string()).with_hint(hint)
-        }
-        None => {
-            let error = OpError::new(error.within(dir, "episodes").to_string());
-            if let Some(hint) = own_hint {
-                error.with_hint(hint)
-            } else if too_few {
-                error.with_hint("record more episodes in the teleop node, or lower `n_real`")
-            } else {
-                error
-            }
-        }
     }
 }

@@ -14,6 +14,42 @@ use crate::robot::{Robot, SerialChain};
 use std::collections::BTreeSet;
 
 impl Assembly<'_> {
+    /// Whether any topic of the mapping is recorded.
+    pub(super) fn any_layout_topic(&self) -> bool {
+        (self.mapping.mapped_roles().iter())
+            .any(|(_, topic)| self.g.counts.get(*topic).copied().unwrap_or(0) > 0)
+    }
+
+    /// The problem of a recording in another layout read without a mapping: the topics
+    /// present by message type, and the commands that make and check a mapping.
+    pub(super) fn needs_mapping(&self) -> EpisodeError {
+        let mut by_type: std::collections::BTreeMap<&str, Vec<&str>> = Default::default();
+        for (topic, schema) in &self.g.topic_types {
+            let schema = if schema.is_empty() {
+                "(no schema)"
+            } else {
+                schema.as_str()
+            };
+            by_type.entry(schema).or_default().push(topic);
+        }
+        let listing: Vec<String> = (by_type.iter())
+            .map(|(schema, topics)| format!("\n      {schema}: {}", topics.join(", ")))
+            .collect();
+        let file = self.label.display();
+        EpisodeError::BadMetadata {
+            file: self.file(),
+            detail: format!(
+                "not in gra-repro's own layout (none of its topics is recorded) and no mapping \
+                 was given; the recording's topics by message type:{}\n\nhint: write a reader \
+                 mapping that names them (`gra-repro episode mapping-template {file} --out \
+                 mapping.toml` fills one in from these topics), then check with `gra-repro \
+                 episode check {file} --mapping mapping.toml`; the same file is the node's \
+                 `mapping` input (a Franka + RealSense rig: mappings/fr3_realsense_d435.toml)",
+                listing.concat()
+            ),
+        }
+    }
+
     /// Every mapped topic must be present with messages; a missing one names the present
     /// topics of its type ("map it with …").
     pub(super) fn check_presence(&mut self) {
