@@ -225,7 +225,9 @@ impl fmt::Display for EpisodeError {
                 after,
             } => write!(
                 f,
-                "{}: not a valid MCAP file: {detail} (after {after})",
+                "{}: not a valid MCAP file: {detail} (after {after})\n\nhint: the file is \
+                 damaged or not MCAP: re-copy it, or recover the readable part with `mcap \
+                 recover`",
                 show(file)
             ),
             MissingTopic {
@@ -250,11 +252,21 @@ impl fmt::Display for EpisodeError {
                 file,
                 place,
                 detail,
-            } => write!(
-                f,
-                "{}: undecodable message on {place}: {detail}",
-                show(file)
-            ),
+            } => {
+                write!(
+                    f,
+                    "{}: undecodable message on {place}: {detail}",
+                    show(file)
+                )?;
+                if !detail.contains("\n\nhint: ") {
+                    write!(
+                        f,
+                        "\n\nhint: the message does not decode as its topic's type: check what \
+                         publishes it, or leave the message out (e.g. `mcap filter`)"
+                    )?;
+                }
+                Ok(())
+            }
             NonMonotonicClock {
                 file,
                 place,

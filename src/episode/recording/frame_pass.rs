@@ -155,6 +155,24 @@ fn bad_frame(request: &FrameRequest<'_>, log_time_ns: u64, detail: String) -> Ep
     }
 }
 
+/// A frame error with the fix for its kind (unless it has one).
+fn with_fix(detail: String) -> String {
+    if detail.contains("\n\nhint: ") {
+        return detail;
+    }
+    let fix = if detail.starts_with("frame is neither PNG nor JPEG") {
+        "map `image` to a `sensor_msgs/msg/CompressedImage` topic of PNG or JPEG frames (e.g. \
+         `…/image_raw/compressed`; not `compressedDepth` or a `theora` stream), or to the raw \
+         `sensor_msgs/msg/Image` topic itself"
+    } else if detail.starts_with("invalid PNG") || detail.starts_with("invalid JPEG") {
+        "the frame's bytes are damaged: cut the episode before that message, or re-record it"
+    } else {
+        "the frame does not match its own header (size, step or encoding): check the camera \
+         driver's settings, or map `image` to another stream of the camera"
+    };
+    format!("{detail}\n\nhint: {fix}")
+}
+
 fn keep_first(first: &mut Option<(usize, EpisodeError)>, sample: usize, error: EpisodeError) {
     if first.as_ref().is_none_or(|(s, _)| sample < *s) {
         *first = Some((sample, error));
@@ -184,7 +202,7 @@ fn decode_batch(
                     data,
                 } => decode_raw_frame(*width, *height, encoding, *step, data),
             }
-            .map_err(bad);
+            .map_err(|detail| bad(with_fix(detail)));
             let frame = frame.and_then(|frame| {
                 if (frame.width, frame.height) != (width, height) {
                     return Err(bad(format!(

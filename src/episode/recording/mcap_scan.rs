@@ -566,3 +566,83 @@ fn scan_inner(
         None => Ok(()),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::episode::recording::layout::DEFAULT_CAMERA;
+    use crate::episode::recording::mcap_writer::{
+        ChunkCompression, WriterOptions, episode_to_mcap_bytes,
+    };
+    use crate::episode::synthetic::{SyntheticSpec, synthetic_episode};
+    use proptest::prelude::*;
+
+    /// What a pass visits, one line per record, and how it ends.
+    fn pass(source: McapSource<'_>, view: ChunkView) -> (Vec<String>, Option<String>) {
+        let mut seen = Vec::new();
+        let mut visit = |record: &Record<'_>| -> Result<(), EpisodeError> {
+            seen.push(match record {
+                Record::Message { header, data } => {
+                    format!(
+                        "message {} {} {}",
+                        header.channel_id,
+                        header.log_time,
+                        data.len()
+                    )
+                }
+                Record::Chunk { header, .. } => format!("chunk {}", header.uncompressed_size),
+                other => format!("{:?}", std::mem::discriminant(other)),
+            });
+            Ok(())
+        };
+        let end = scan_source(source, Path::new("e.mcap"), view, &mut visit).err();
+        (seen, end.map(|e| e.to_string()))
+    }
+
+    fn small_file(compression: ChunkCompression) -> Vec<u8> {
+        let episode = synthetic_episode(&SyntheticSpec {
+            steps: 12,
+            width: 32,
+            height: 24,
+            ..Default::default()
+        });
+        let options = WriterOptions {
+            compression,
+            // Many chunks, so the read-ahead window fills and refills.
+            chunk_size_bytes: 2 << 10,
+            ..Default::default()
+        };
+        episode_to_mcap_bytes(&episode, DEFAULT_CAMERA, &options).unwrap()
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+
+        /// Streaming from disk and scanning the bytes in memory visit the same records and
+        /// end the same way, for intact, cut and damaged files alike.
+        #[test]
+        fn a_file_streams_as_its_bytes_scan(
+            zstd in any::<bool>(),
+            cut in 0.0f64..1.0,
+            flip in proptest::option::of((0.0f64..1.0, 1u8..=255)),
+            view_chunks in any::<bool>(),
+        ) {
+            let compression = if zstd { ChunkCompression::Zstd } else { ChunkCompression::Lz4 };
+            let mut bytes = small_file(compression);
+            if let Some((at, mask)) = flip {
+                let i = ((bytes.len() - 1) as f64 * at) as usize;
+                bytes[i] ^= mask;
+            }
+            if cut < 0.5 {
+                bytes.truncate((bytes.len() as f64 * cut * 2.0) as usize);
+            }
+            let view = if view_chunks { ChunkView::ChunksAndRecords } else { ChunkView::RecordsOnly };
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("e.mcap");
+            std::fs::write(&path, &bytes).unwrap();
+            let from_disk = pass(McapSource::File(&path), view);
+            let in_memory = pass(McapSource::Bytes(&bytes), view);
+            prop_assert_eq!(from_disk, in_memory);
+        }
+    }
+}
