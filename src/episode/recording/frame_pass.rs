@@ -90,7 +90,18 @@ pub fn read_frames(
                     let Some(&(sample, log_time_ns)) = wanted.get(&(ordinal - 1)) else {
                         return Ok(());
                     };
-                    let frame = match message_frame(data, raw) {
+                    if raw {
+                        // Raw pixels are converted where they lie (a copy, not worth a
+                        // batch): no intermediate copy of the message's data.
+                        match raw_frame(request, data, log_time_ns) {
+                            Ok(frame) => {
+                                out.insert(sample, frame);
+                            }
+                            Err(error) => keep_first(&mut first_error, sample, error),
+                        }
+                        return Ok(());
+                    }
+                    let frame = match message_frame(data) {
                         Ok(frame) => frame,
                         Err(detail) => {
                             let error = bad_frame(request, log_time_ns, detail);
@@ -130,21 +141,10 @@ pub fn read_frames(
     }
 }
 
-/// The frame of one image message, its pixels copied out of the chunk.
-fn message_frame(data: &[u8], raw: bool) -> Result<Frame, String> {
-    if raw {
-        let m = Image::decode(data).map_err(|e| e.to_string())?;
-        Ok(Frame::Raw {
-            width: m.width,
-            height: m.height,
-            encoding: m.encoding,
-            step: m.step,
-            data: m.data.to_vec(),
-        })
-    } else {
-        let m = CompressedImage::decode(data).map_err(|e| e.to_string())?;
-        Ok(Frame::Encoded(m.data.to_vec()))
-    }
+/// The frame of one `CompressedImage` message, its bytes copied out of the chunk.
+fn message_frame(data: &[u8]) -> Result<Frame, String> {
+    let m = CompressedImage::decode(data).map_err(|e| e.to_string())?;
+    Ok(Frame::Encoded(m.data.to_vec()))
 }
 
 fn bad_frame(request: &FrameRequest<'_>, log_time_ns: u64, detail: String) -> EpisodeError {
@@ -179,6 +179,49 @@ fn keep_first(first: &mut Option<(usize, EpisodeError)>, sample: usize, error: E
     }
 }
 
+/// A decoded frame checked against the camera's size, then kept, mapped or dropped.
+fn checked_use(
+    request: &FrameRequest<'_>,
+    log_time_ns: u64,
+    frame: RgbImage,
+) -> Result<RgbImage, EpisodeError> {
+    let (width, height) = request.size;
+    if (frame.width, frame.height) != (width, height) {
+        return Err(bad_frame(
+            request,
+            log_time_ns,
+            format!(
+                "frame is {}×{}, camera_info says {width}×{height}\n\nhint: map `camera_info` \
+                 to the camera_info topic of the same stream as `image` (e.g. \
+                 `/camera/color/camera_info` with `/camera/color/image_raw`)",
+                frame.width, frame.height
+            ),
+        ));
+    }
+    Ok(match request.frames {
+        FrameUse::Keep => frame,
+        FrameUse::Map(map) => map(frame),
+        FrameUse::CheckOnly => RgbImage {
+            width: 0,
+            height: 0,
+            data: Vec::new(),
+        },
+    })
+}
+
+/// A raw `sensor_msgs/msg/Image` message's frame, converted from the message in place.
+fn raw_frame(
+    request: &FrameRequest<'_>,
+    data: &[u8],
+    log_time_ns: u64,
+) -> Result<RgbImage, EpisodeError> {
+    let bad = |detail| bad_frame(request, log_time_ns, detail);
+    let m = Image::decode(data).map_err(|e| bad(e.to_string()))?;
+    let frame = decode_raw_frame(m.width, m.height, &m.encoding, m.step, m.data)
+        .map_err(|detail| bad(with_fix(detail)))?;
+    checked_use(request, log_time_ns, frame)
+}
+
 /// Decodes the batch in parallel (the reader's dominant cost), checks each frame's size and
 /// applies the frame use.
 fn decode_batch(
@@ -187,7 +230,6 @@ fn decode_batch(
     out: &mut BTreeMap<usize, RgbImage>,
     first_error: &mut Option<(usize, EpisodeError)>,
 ) {
-    let (width, height) = request.size;
     let decoded: Vec<(usize, Result<RgbImage, EpisodeError>)> = std::mem::take(batch)
         .into_par_iter()
         .map(|pending| {
@@ -203,25 +245,7 @@ fn decode_batch(
                 } => decode_raw_frame(*width, *height, encoding, *step, data),
             }
             .map_err(|detail| bad(with_fix(detail)));
-            let frame = frame.and_then(|frame| {
-                if (frame.width, frame.height) != (width, height) {
-                    return Err(bad(format!(
-                        "frame is {}×{}, camera_info says {width}×{height}\n\nhint: map \
-                         `camera_info` to the camera_info topic of the same stream as `image` \
-                         (e.g. `/camera/color/camera_info` with `/camera/color/image_raw`)",
-                        frame.width, frame.height
-                    )));
-                }
-                Ok(match request.frames {
-                    FrameUse::Keep => frame,
-                    FrameUse::Map(map) => map(frame),
-                    FrameUse::CheckOnly => RgbImage {
-                        width: 0,
-                        height: 0,
-                        data: Vec::new(),
-                    },
-                })
-            });
+            let frame = frame.and_then(|frame| checked_use(request, pending.log_time_ns, frame));
             (pending.sample, frame)
         })
         .collect();

@@ -138,6 +138,15 @@ fn roles_by_topic(mapping: &EpisodeMapping) -> BTreeMap<String, Vec<Role>> {
 pub fn topic_types(parts: &[Part<'_>]) -> Result<BTreeMap<String, String>, EpisodeError> {
     let mut topics = BTreeMap::new();
     for part in parts {
+        // A file's summary lists its channels: read from the end, not the whole file.
+        if part.bytes.is_none()
+            && let Some(found) = super::mcap_scan::summary_topics(&part.file)
+        {
+            for (topic, schema) in found {
+                topics.entry(topic).or_insert(schema);
+            }
+            continue;
+        }
         let mut schemas: BTreeMap<u16, String> = BTreeMap::new();
         let mut visit = |record: &Record<'_>| -> Result<(), EpisodeError> {
             match record {

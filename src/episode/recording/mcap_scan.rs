@@ -156,6 +156,51 @@ pub fn scan_source(
     }
 }
 
+/// The channels' topics and schema names from a file's summary section alone (read from the
+/// footer back, a few KiB), or `None` when the file has no summary or it does not read
+/// cleanly (the caller then scans the file).
+pub fn summary_topics(path: &Path) -> Option<BTreeMap<String, String>> {
+    use mcap::records::op;
+    let (mut file, len) = crate::user_files::open_regular(path, "an MCAP file").ok()?;
+    let magic = mcap::MAGIC.len() as u64;
+    // Footer record: opcode, length 20, summary_start, summary_offset_start, summary_crc.
+    let footer_at = len.checked_sub(magic + 29)?;
+    let mut tail = vec![0u8; 29 + magic as usize];
+    file.seek(SeekFrom::Start(footer_at)).ok()?;
+    file.read_exact(&mut tail).ok()?;
+    if tail[0] != op::FOOTER || &tail[29..] != mcap::MAGIC {
+        return None;
+    }
+    let summary_start = u64::from_le_bytes(tail[9..17].try_into().ok()?);
+    if summary_start == 0 || summary_start >= footer_at {
+        return None;
+    }
+    let mut summary = vec![0u8; usize::try_from(footer_at - summary_start).ok()?];
+    file.seek(SeekFrom::Start(summary_start)).ok()?;
+    file.read_exact(&mut summary).ok()?;
+    let mut schemas: BTreeMap<u16, String> = BTreeMap::new();
+    let mut topics = BTreeMap::new();
+    let mut at = 0usize;
+    while at < summary.len() {
+        let header = summary.get(at..at + 9)?;
+        let length = usize::try_from(u64::from_le_bytes(header[1..9].try_into().ok()?)).ok()?;
+        let body = summary.get(at + 9..(at + 9).checked_add(length)?)?;
+        match parse_record(header[0], body).ok()? {
+            Record::Schema { header, .. } => {
+                schemas.insert(header.id, header.name.clone());
+            }
+            Record::Channel(channel) => {
+                let schema = schemas.get(&channel.schema_id).cloned().unwrap_or_default();
+                topics.entry(channel.topic.clone()).or_insert(schema);
+            }
+            _ => {}
+        }
+        at += 9 + length;
+    }
+    // A summary without channels (only statistics or indexes) says nothing of the topics.
+    (!topics.is_empty()).then_some(topics)
+}
+
 /// A top-level record: its file offset, opcode and body.
 struct TopRecord<'a> {
     offset: u64,
@@ -203,8 +248,12 @@ impl<'a> Input<'a> for FileInput {
         self.len.saturating_sub(self.at)
     }
     fn take(&mut self, n: usize) -> std::io::Result<Cow<'a, [u8]>> {
-        let mut buffer = vec![0u8; n];
-        self.reader.read_exact(&mut buffer)?;
+        // Read into reserved, not zeroed, memory: a pass reads the whole file.
+        let mut buffer = Vec::with_capacity(n);
+        (&mut self.reader).take(n as u64).read_to_end(&mut buffer)?;
+        if buffer.len() != n {
+            return Err(std::io::ErrorKind::UnexpectedEof.into());
+        }
         self.at += n as u64;
         Ok(Cow::Owned(buffer))
     }
@@ -613,6 +662,35 @@ mod tests {
             ..Default::default()
         };
         episode_to_mcap_bytes(&episode, DEFAULT_CAMERA, &options).unwrap()
+    }
+
+    #[test]
+    fn the_summary_lists_the_topics_a_scan_finds() {
+        let bytes = small_file(ChunkCompression::Zstd);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("e.mcap");
+        std::fs::write(&path, &bytes).unwrap();
+        let mut scanned = BTreeMap::new();
+        let mut schemas = BTreeMap::new();
+        let mut visit = |record: &Record<'_>| -> Result<(), EpisodeError> {
+            match record {
+                Record::Schema { header, .. } => {
+                    schemas.insert(header.id, header.name.clone());
+                }
+                Record::Channel(c) => {
+                    let schema = schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                    scanned.entry(c.topic.clone()).or_insert(schema);
+                }
+                _ => {}
+            }
+            Ok(())
+        };
+        scan_records(&bytes, &path, ChunkView::RecordsOnly, &mut visit).unwrap();
+        assert!(scanned.len() > 3);
+        assert_eq!(summary_topics(&path), Some(scanned));
+        // No summary, or a cut file: the caller scans instead.
+        std::fs::write(&path, &bytes[..bytes.len() - 3]).unwrap();
+        assert_eq!(summary_topics(&path), None);
     }
 
     proptest! {
