@@ -84,13 +84,10 @@ const REGISTRY: [&str; 2] = ["ops", "registry"];
 /// The domain modules `recipe` may name (see [`may_use`]).
 const RECIPE_MAY_NAME: [&str; 1] = ["report"];
 
-/// The largest source file outside the exemptions, in lines.
+/// The largest source file, in lines.
 const MAX_FILE_LINES: usize = 800;
 /// The longest function, in lines from its signature to its closing brace.
 const MAX_FN_LINES: usize = 120;
-/// Folders the size rules skip. TEMPORARY: `src/episode/` is being split into smaller
-/// files on its own branch; remove it from this list when that split has landed.
-const SIZE_EXEMPT: [&str; 1] = ["src/episode/"];
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -315,7 +312,6 @@ fn no_file_over_800_lines_and_no_function_over_120() {
     let found: Vec<String> = files
         .iter()
         .map(|f| f.strip_prefix(root()).unwrap().display().to_string())
-        .filter(|path| !SIZE_EXEMPT.iter().any(|dir| path.starts_with(dir)))
         .flat_map(|path| oversized(&path, &std::fs::read_to_string(root().join(&path)).unwrap()))
         .collect();
     assert!(
