@@ -147,26 +147,9 @@ pub fn topic_types(parts: &[Part<'_>]) -> Result<BTreeMap<String, String>, Episo
             }
             continue;
         }
-        let mut schemas: BTreeMap<u16, String> = BTreeMap::new();
-        let mut visit = |record: &Record<'_>| -> Result<(), EpisodeError> {
-            match record {
-                Record::Schema { header, .. } => {
-                    schemas.insert(header.id, header.name.clone());
-                }
-                Record::Channel(channel) => {
-                    let schema = schemas.get(&channel.schema_id).cloned().unwrap_or_default();
-                    topics.entry(channel.topic.clone()).or_insert(schema);
-                }
-                _ => {}
-            }
-            Ok(())
-        };
-        scan_source(
-            part.source(),
-            &part.file,
-            ChunkView::RecordsOnly,
-            &mut visit,
-        )?;
+        for (topic, schema) in super::mcap_scan::scanned_topics(part.source(), &part.file)? {
+            topics.entry(topic).or_insert(schema);
+        }
     }
     Ok(topics)
 }

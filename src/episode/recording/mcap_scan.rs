@@ -156,6 +156,31 @@ pub fn scan_source(
     }
 }
 
+/// Every topic of a file's channels with the schema name of its first channel, from a full
+/// pass over its records (no message decoded): what `summary_topics` reads from the summary.
+pub fn scanned_topics(
+    source: McapSource<'_>,
+    file: &Path,
+) -> Result<BTreeMap<String, String>, EpisodeError> {
+    let mut topics = BTreeMap::new();
+    let mut schemas: BTreeMap<u16, String> = BTreeMap::new();
+    let mut visit = |record: &Record<'_>| -> Result<(), EpisodeError> {
+        match record {
+            Record::Schema { header, .. } => {
+                schemas.insert(header.id, header.name.clone());
+            }
+            Record::Channel(channel) => {
+                let schema = schemas.get(&channel.schema_id).cloned().unwrap_or_default();
+                topics.entry(channel.topic.clone()).or_insert(schema);
+            }
+            _ => {}
+        }
+        Ok(())
+    };
+    scan_source(source, file, ChunkView::RecordsOnly, &mut visit)?;
+    Ok(topics)
+}
+
 /// The channels' topics and schema names from a file's summary section alone (read from the
 /// footer back, a few KiB), or `None` when the file has no summary or it does not read
 /// cleanly (the caller then scans the file).
@@ -670,22 +695,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("e.mcap");
         std::fs::write(&path, &bytes).unwrap();
-        let mut scanned = BTreeMap::new();
-        let mut schemas = BTreeMap::new();
-        let mut visit = |record: &Record<'_>| -> Result<(), EpisodeError> {
-            match record {
-                Record::Schema { header, .. } => {
-                    schemas.insert(header.id, header.name.clone());
-                }
-                Record::Channel(c) => {
-                    let schema = schemas.get(&c.schema_id).cloned().unwrap_or_default();
-                    scanned.entry(c.topic.clone()).or_insert(schema);
-                }
-                _ => {}
-            }
-            Ok(())
-        };
-        scan_records(&bytes, &path, ChunkView::RecordsOnly, &mut visit).unwrap();
+        let scanned = scanned_topics(McapSource::Bytes(&bytes), &path).unwrap();
         assert!(scanned.len() > 3);
         assert_eq!(summary_topics(&path), Some(scanned));
         // No summary, or a cut file: the caller scans instead.
