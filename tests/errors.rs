@@ -146,6 +146,32 @@ fn a_time_limit_slurm_cannot_read_is_placed_at_its_value() {
     );
 }
 
+/// An evaluation node: a trained policy (a source stands in for its model; nothing runs).
+fn eval_node(protocol: &str) -> String {
+    format!(
+        "[node.m]\nop = \"source\"\npath = \"../data.txt\"\n[node.eval]\nop = \"eval.closed_loop\"\n\
+         in = {{ policy = \"m.out\", robot = \"m.out\", camera = \"m.out\" }}\ntask = \"cube_pad\"\n{protocol}"
+    )
+}
+
+#[test]
+fn a_trained_policy_evaluation_states_its_protocol() {
+    check("error_protocol_missing", &eval_node(""));
+    check("error_protocol_half", &eval_node("actions_per_query = 8\n"));
+}
+
+#[test]
+fn an_ensemble_of_one_chunk_and_an_ensemble_of_open_loop_chunks_are_refused() {
+    check(
+        "error_protocol_ensemble_of_one",
+        &eval_node("actions_per_query = 1\ntemporal_ensemble = 1\n"),
+    );
+    check(
+        "error_protocol_ensemble_open_loop",
+        &eval_node("actions_per_query = 8\ntemporal_ensemble = 8\n"),
+    );
+}
+
 #[test]
 fn zero_cores_are_refused() {
     check(

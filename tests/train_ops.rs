@@ -172,6 +172,8 @@ in = {{ policy = "stage2.model", robot = "robot.out", camera = "camera.out" }}
 task = "cube_pad"
 n_trials = 2
 timeout_s = 2.0
+actions_per_query = 1
+temporal_ensemble = 0
 
 [node.spatial]
 op = "diag.spatial_probe"

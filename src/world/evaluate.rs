@@ -1,6 +1,7 @@
 //! Closed-loop evaluation with the paper's protocol: at every 10 Hz control step the policy
 //! sees the camera image, the instruction and the proprioception and returns a chunk of delta
-//! actions; the first is executed and the policy is queried again; a trial ends on success or
+//! actions; the first is executed and the policy is queried again (the paper's [`Protocol`];
+//! more actions per query and temporal ensembling are options of it); a trial ends on success or
 //! after 30 s. N trials per task (30 by default) start from seeded initial states that depend
 //! only on (seed, task, trial index), so every method meets the same scenes.
 //!
@@ -145,9 +146,82 @@ pub struct EvalParams {
     pub image_height: u32,
     pub scene: SceneParams,
     pub controller: ControllerParams,
-    /// Actions of each chunk executed, open loop, before the policy is queried again (default
-    /// 1: the paper's receding horizon; OFT executes whole chunks of 8 on LIBERO).
+    /// How the policy's chunks become executed actions (default the paper's, [`Protocol::PAPER`]).
+    pub protocol: Protocol,
+}
+
+/// The execution protocol: how a policy's chunks of actions become the actions the robot
+/// executes. The one definition of it: `eval.closed_loop`'s fields are this type's, and the
+/// recipes state which protocol a table runs (`recipes/base.toml`'s `protocol`).
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
+#[serde(deny_unknown_fields)]
+pub struct Protocol {
+    /// Actions of each chunk executed, open loop, before the policy is queried again (1: the
+    /// paper's receding horizon; OpenVLA-OFT executes whole chunks of 8 on LIBERO).
     pub actions_per_query: usize,
+    /// Execute the mean of what the last N chunks predicted for each step (ACT's temporal
+    /// ensembling, uniform weights, [`TemporalEnsemble`]) instead of the newest chunk's first
+    /// action: 0 = off (the paper's), N ≥ 2 averages N chunks and needs one action per query; 1
+    /// is refused (an ensemble of one chunk is no ensemble).
+    pub temporal_ensemble: usize,
+}
+
+impl Protocol {
+    /// The paper's protocol: the first action of every chunk, then a new query; no ensemble.
+    pub const PAPER: Self = Self {
+        actions_per_query: 1,
+        temporal_ensemble: 0,
+    };
+
+    /// Checks the two numbers and how they combine; an error names the field and the fix.
+    pub fn validate(&self) -> Result<(), WorldError> {
+        let invalid = |name: &str, value: usize, expected: &str| WorldError::InvalidParameter {
+            name: name.to_string(),
+            value: value.to_string(),
+            expected: expected.to_string(),
+        };
+        if self.actions_per_query == 0 {
+            return Err(invalid(
+                "actions_per_query",
+                0,
+                "at least 1 (1 = the paper's receding horizon)",
+            ));
+        }
+        if self.temporal_ensemble == 1 {
+            return Err(invalid(
+                "temporal_ensemble",
+                1,
+                "0 (off) or the number N ≥ 2 of chunks to average: one chunk is no ensemble",
+            ));
+        }
+        if self.temporal_ensemble > 1 && self.actions_per_query > 1 {
+            return Err(invalid(
+                "temporal_ensemble",
+                self.temporal_ensemble,
+                "0 when more than one action runs per query (temporal ensembling executes one \
+                 action per query): set `actions_per_query = 1` or `temporal_ensemble = 0`",
+            ));
+        }
+        Ok(())
+    }
+
+    /// `policy` under this protocol's ensembling (itself when `temporal_ensemble` is 0); the
+    /// open-loop actions per query are [`evaluate`]'s part.
+    pub fn wrap(&self, policy: Box<dyn Policy>) -> Box<dyn Policy> {
+        if self.temporal_ensemble > 1 {
+            Box::new(TemporalEnsemble::new(policy, self.temporal_ensemble))
+        } else {
+            policy
+        }
+    }
+}
+
+impl Default for Protocol {
+    fn default() -> Self {
+        Self::PAPER
+    }
 }
 
 impl Default for EvalParams {
@@ -160,7 +234,7 @@ impl Default for EvalParams {
             image_height: 64,
             scene: SceneParams::default(),
             controller: ControllerParams::default(),
-            actions_per_query: 1,
+            protocol: Protocol::PAPER,
         }
     }
 }
@@ -181,14 +255,18 @@ impl EvalParams {
                 expected: "both at least 1".to_string(),
             });
         }
-        if self.actions_per_query == 0 {
-            return Err(WorldError::InvalidParameter {
-                name: "eval.actions_per_query".to_string(),
-                value: "0".to_string(),
-                expected: "at least 1 (1 = the paper's receding horizon)".to_string(),
-            });
-        }
-        Ok(())
+        self.protocol.validate().map_err(|e| match e {
+            WorldError::InvalidParameter {
+                name,
+                value,
+                expected,
+            } => WorldError::InvalidParameter {
+                name: format!("eval.{name}"),
+                value,
+                expected,
+            },
+            other => other,
+        })
     }
 }
 
@@ -297,7 +375,7 @@ pub fn run_trial(
                         .to_string(),
                 });
             }
-            pending.extend(chunk.into_iter().take(params.actions_per_query));
+            pending.extend(chunk.into_iter().take(params.protocol.actions_per_query));
         }
         let action = pending.pop_front().expect("a chunk was just queued");
         world.step(&action)?;
@@ -526,7 +604,21 @@ mod tests {
         };
         assert!(bad(|p| p.timeout_s = 0.05).contains("eval.timeout_s"));
         assert!(bad(|p| p.timeout_s = f64::NAN).contains("eval.timeout_s"));
-        assert!(bad(|p| p.actions_per_query = 0).contains("eval.actions_per_query"));
+        assert!(bad(|p| p.protocol.actions_per_query = 0).contains("eval.actions_per_query"));
+        assert!(bad(|p| p.protocol.temporal_ensemble = 1).contains("eval.temporal_ensemble"));
+        let both = |p: &mut EvalParams| {
+            p.protocol = Protocol {
+                actions_per_query: 8,
+                temporal_ensemble: 8,
+            }
+        };
+        assert!(bad(both).contains("actions_per_query = 1"));
+        let ensemble = Protocol {
+            actions_per_query: 1,
+            temporal_ensemble: 8,
+        };
+        assert!(ensemble.validate().is_ok());
+        assert_eq!(Protocol::default(), Protocol::PAPER);
         assert!(bad(|p| p.image_width = 0).contains("eval.image_width"));
         let edge = EvalParams {
             timeout_s: TIMEOUT_RANGE_S.1,
@@ -553,7 +645,10 @@ mod tests {
                 timeout_s: 1.0,
                 image_width: 8,
                 image_height: 8,
-                actions_per_query,
+                protocol: Protocol {
+                    actions_per_query,
+                    temporal_ensemble: 0,
+                },
                 ..EvalParams::default()
             };
             let mut policy = CountingChunks { queries: 0 };

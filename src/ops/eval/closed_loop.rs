@@ -95,26 +95,14 @@ impl TypedOp for ClosedLoop {
         if params.policy_kind != PolicyKind::Recorded && params.n_trials == 0 {
             return Err(ParamsError::at("n_trials", "must be at least 1"));
         }
-        if params.temporal_ensemble == 1 {
-            return Err(ParamsError::at(
-                "temporal_ensemble",
-                "1 chunk is no ensemble: 0 turns temporal ensembling off, N ≥ 2 averages the \
-                 last N chunks",
-            )
-            .with_hint("set `temporal_ensemble = 0` (off) or the number of chunks to average"));
-        }
-        if params.actions_per_query > 1 && params.temporal_ensemble > 1 {
-            return Err(ParamsError::at(
-                "temporal_ensemble",
-                "temporal ensembling executes one action per query",
-            )
-            .with_hint("set `actions_per_query = 1`, or `temporal_ensemble = 0`"));
-        }
+        params
+            .protocol()
+            .map_err(|(field, message)| ParamsError::at(field, message))?;
         if !(1.0..=1000.0).contains(&params.control_hz) {
             return Err(ParamsError::at("control_hz", "must be in [1, 1000]"));
         }
-        // The protocol's numbers are the domain's to check (world::evaluate::EvalParams),
-        // reported here at the field before anything runs.
+        // The protocol's numbers (world::evaluate::EvalParams and its Protocol) are the domain's
+        // to check, reported here at the field before anything runs.
         eval_params(params).validate().map_err(|e| {
             let field = match &e {
                 crate::world::WorldError::InvalidParameter { name, .. } => name

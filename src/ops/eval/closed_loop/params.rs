@@ -1,6 +1,6 @@
 //! The parameters of `eval.closed_loop` and the domain's evaluation protocol they give.
 
-use crate::world::evaluate::EvalParams;
+use crate::world::evaluate::{EvalParams, Protocol};
 use crate::world::operator::OperatorParams;
 use crate::world::scene::SceneParams;
 use crate::world::task::Task;
@@ -60,22 +60,50 @@ pub struct ClosedLoopParams {
     /// The scripted operator's habits (`policy_kind = "scripted"`).
     #[serde(default)]
     pub operator: OperatorParams,
-    /// Actions of each chunk executed open loop before the next query. Default 1, the paper's
-    /// receding horizon; OFT executes whole chunks (8 actions) on LIBERO.
-    #[serde(default = "default_actions_per_query")]
-    pub actions_per_query: usize,
-    /// Execute the mean of what the last N chunks predicted for each step (ACT's temporal
-    /// ensembling, uniform weights) instead of the newest chunk's first action. Default 0 =
-    /// off, the paper's protocol; 1 is refused (no ensemble); N ≥ 2 needs one action per query.
+    /// Actions of each chunk executed open loop before the next query (1: the paper's receding
+    /// horizon). With `temporal_ensemble`, the execution protocol ([`Protocol`], its one
+    /// definition), which the recipe states (`recipes/base.toml`'s `protocol`): the op has no
+    /// default of its own. Required for a trained policy; the scripted and zero policies return
+    /// one action per query and recorded trials ran elsewhere, so for them it changes nothing
+    /// and may be left out.
     #[serde(default)]
-    pub temporal_ensemble: usize,
+    pub actions_per_query: Option<usize>,
+    /// Execute the mean of what the last N chunks predicted for each step (ACT's temporal
+    /// ensembling): 0 = off (the paper's), N ≥ 2 needs one action per query, 1 is refused.
+    /// Required with `actions_per_query`.
+    #[serde(default)]
+    pub temporal_ensemble: Option<usize>,
 }
 
-fn default_actions_per_query() -> usize {
-    EvalParams::default().actions_per_query
+impl ClosedLoopParams {
+    /// The execution protocol these fields state, or where one is missing, the field and the
+    /// fix. A policy that is not trained runs under the paper's when none is stated.
+    pub fn protocol(&self) -> Result<Protocol, (&'static str, String)> {
+        match (self.actions_per_query, self.temporal_ensemble) {
+            (Some(actions_per_query), Some(temporal_ensemble)) => Ok(Protocol {
+                actions_per_query,
+                temporal_ensemble,
+            }),
+            (None, None) if self.policy_kind != PolicyKind::Trained => Ok(Protocol::PAPER),
+            (missing_actions, _) => {
+                let field = if missing_actions.is_none() {
+                    "actions_per_query"
+                } else {
+                    "temporal_ensemble"
+                };
+                Err((
+                    field,
+                    "the evaluation of a trained policy states its execution protocol: set \
+                     `actions_per_query` and `temporal_ensemble` (1 and 0 are the paper's; the \
+                     shipped recipes take them from `protocol` in recipes/base.toml)"
+                        .to_string(),
+                ))
+            }
+        }
+    }
 }
 
-/// The domain's protocol of these parameters.
+/// The domain's protocol of these parameters (`check` has refused a missing protocol).
 pub(super) fn eval_params(params: &ClosedLoopParams) -> EvalParams {
     let mut eval = EvalParams {
         trials: params.n_trials,
@@ -84,7 +112,7 @@ pub(super) fn eval_params(params: &ClosedLoopParams) -> EvalParams {
         image_width: params.image_width,
         image_height: params.image_height,
         scene: params.scene.clone(),
-        actions_per_query: params.actions_per_query,
+        protocol: params.protocol().unwrap_or_default(),
         ..EvalParams::default()
     };
     eval.controller.control_hz = params.control_hz;

@@ -7,9 +7,7 @@ use crate::engine::run_context::RunContext;
 use crate::ops::model_tree::{read_model, stats_or};
 use crate::policy::TrainedPolicy;
 use crate::world::arm::ArmKinematics;
-use crate::world::evaluate::{
-    EvalResult, Policy, ScriptedPolicy, TemporalEnsemble, ZeroPolicy, evaluate,
-};
+use crate::world::evaluate::{EvalResult, Policy, ScriptedPolicy, ZeroPolicy, evaluate};
 use crate::world::recorded_trials::RecordedTrials;
 use crate::world::urdf_arm::UrdfArm;
 use std::sync::Arc;
@@ -72,9 +70,7 @@ pub(super) fn simulated(
         PolicyKind::Zero => Box::new(ZeroPolicy),
         PolicyKind::Recorded => return recorded(params, ctx),
     };
-    if params.temporal_ensemble > 1 {
-        policy = Box::new(TemporalEnsemble::new(policy, params.temporal_ensemble));
-    }
+    policy = eval.protocol.wrap(policy);
     let mut result = evaluate(policy.as_mut(), &arm, &camera, params.task, &eval)
         .map_err(|e| OpError::new(e.to_string()))?;
     if let Some(method) = &params.method {
