@@ -1,6 +1,6 @@
 //! `plan`: what would run and why.
 
-use crate::support::words_project;
+use crate::support::{COUNT_RECIPE, words_project};
 
 #[test]
 fn plan_says_why_each_node_must_run() {
@@ -276,36 +276,34 @@ fn paper_scale_recipes_plan_the_main_table_with_each_command() {
     assert_eq!(local, 3 + 3 + 1 + 15);
 }
 
-/// The paper scale repeats numbers the paper states (a scale is read before any recipe, so it
-/// cannot refer to `[params.paper]`); each must equal its source in recipes/paper.toml.
+/// A scale may cite the paper's stated values (`${paper.NAME}` from recipes/paper.toml's
+/// `[params.paper]`) whatever the recipe extends; a citation of a value the file does not have
+/// points into the scale file. The shipped paper scale resolves for every shipped recipe
+/// (`every_shipped_recipe_table_and_figure_resolves_at_every_scale`).
 #[test]
-fn the_paper_scale_states_the_papers_numbers() {
-    let read = |path: &str| -> toml::Table {
-        std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path))
-            .unwrap()
-            .parse()
-            .unwrap()
-    };
-    let scale = read("recipes/scales/paper.toml");
-    let settings = read("recipes/paper.toml");
-    let paper = settings["params"]["paper"].as_table().unwrap();
-    for (in_scale, in_paper) in [
-        ("stage1_steps", "stage1_steps"),
-        ("stage2_steps", "stage2_steps"),
-        ("closed_loop_steps", "stage2_steps"),
-        ("probe_steps", "probe_steps"),
-        ("trials", "trials"),
-        ("n_real", "n_real"),
-        ("n_real_full", "n_real_full"),
-        ("n_syn", "n_syn"),
-        ("learning_rate", "learning_rate"),
-        ("idm_epochs", "idm_epochs"),
-    ] {
-        assert_eq!(
-            scale.get(in_scale),
-            paper.get(in_paper),
-            "recipes/scales/paper.toml `{in_scale}` differs from recipes/paper.toml \
-             `paper.{in_paper}`"
+fn a_scale_cites_the_papers_values_for_any_recipe() {
+    let project = words_project();
+    project
+        .write("recipes/paper.toml", "[params.paper]\nfactor = 7\n")
+        .write(
+            "recipes/scales/cited.toml",
+            "steps = 1\nfactor = \"${paper.factor}\"\n",
+        )
+        .write(
+            "recipes/cited.toml",
+            &COUNT_RECIPE.replace("factor = 2", "factor = \"${scale.factor}\""),
         );
-    }
+    let output = project.run(&["plan", "--json", "--scale", "cited", "recipes/cited.toml"]);
+    let text = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{text}");
+    assert!(text.contains("\\\"factor\\\": 7"), "{text}");
+    project.write(
+        "recipes/scales/cited.toml",
+        "steps = 1\nfactor = \"${paper.factr}\"\n",
+    );
+    let output = project.run(&["plan", "--scale", "cited", "recipes/cited.toml"]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("recipes/scales/cited.toml"), "{stderr}");
+    assert!(stderr.contains("paper.factor"), "{stderr}");
 }

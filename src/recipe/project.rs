@@ -37,6 +37,11 @@ pub fn project_tables(root: &Path) -> Vec<PathBuf> {
     tables
 }
 
+/// The project file whose `[params.paper]` table holds the paper's stated values: a scale
+/// profile may give a value as `${paper.NAME}` (the scale is read before any recipe, so it
+/// cites this file, not the recipe's own `paper` table).
+pub const PAPER_VALUES: &str = "recipes/paper.toml";
+
 /// The file of scale profile `name` under a project root.
 pub fn scale_path(root: &Path, name: &str) -> PathBuf {
     root.join("recipes")

@@ -5,7 +5,7 @@ use super::compose::{load_with_extends, merge_into, read_file, set_path};
 use super::diagnostic::Diagnostic;
 use super::interpolate::{resolve_namespace, substitute};
 use super::overrides::{Override, Target};
-use super::project::{DEFAULT_SCALE, find_project_root, scale_names, scale_path};
+use super::project::{DEFAULT_SCALE, PAPER_VALUES, find_project_root, scale_names, scale_path};
 use super::resources::{ResourceRequest, parse_resources};
 use super::sources::{FileId, Sources, Span};
 use super::suggestion::did_you_mean;
@@ -262,7 +262,8 @@ pub(crate) fn load_scale(
             ),
         );
     }
-    let (mut table, file) = read_file(sources, &path, None)?;
+    let (table, file) = read_file(sources, &path, None)?;
+    let mut table = resolve_scale(sources, &root, table)?;
     let span = Span {
         file,
         start: 0,
@@ -281,6 +282,25 @@ pub(crate) fn load_scale(
     );
     merge_into(&mut named, std::mem::take(&mut table));
     Ok(Some(named))
+}
+
+/// The scale's values with its `${paper.NAME}` references resolved from the project's
+/// [`PAPER_VALUES`] (a scale without references is returned as it is).
+fn resolve_scale(sources: &mut Sources, root: &Path, scale: Table) -> Result<Table, Diagnostic> {
+    let paper_path = root.join(PAPER_VALUES);
+    if !paper_path.is_file() {
+        return resolve_namespace(sources, &scale);
+    }
+    let (mut paper_file, _) = read_file(sources, &paper_path, None)?;
+    let mut params = take_table(sources, &mut paper_file, "params")?;
+    let mut namespace = Table::default();
+    if let Some(paper) = params.entries.remove("paper") {
+        namespace.entries.insert("paper".to_string(), paper);
+    }
+    merge_into(&mut namespace, scale);
+    let mut resolved = resolve_namespace(sources, &namespace)?;
+    resolved.entries.remove("paper");
+    Ok(resolved)
 }
 
 fn resolve_node(

@@ -44,6 +44,15 @@ pub enum Objective {
 }
 
 impl Objective {
+    /// L_2D's weight in the total loss: 1 when it is the whole loss (Stage 1), λ =
+    /// `anchor_weight` when it anchors L_act (Stage 2; 0 = no anchor).
+    fn aux_weight(self) -> f64 {
+        match self {
+            Objective::Waypoints => 1.0,
+            Objective::Actions { anchor_weight } => anchor_weight,
+        }
+    }
+
     fn heads(self) -> Heads {
         match self {
             Objective::Waypoints => Heads {
@@ -156,10 +165,7 @@ impl Step {
             });
         }
         self.prepare_batch(model, batch, augment, rng)?;
-        let weight = match objective {
-            Objective::Waypoints => 1.0,
-            Objective::Actions { anchor_weight } => anchor_weight,
-        };
+        let aux_weight = objective.aux_weight();
         let chunk_width = model.config().action_chunk_values();
         let aux_width = model.config().aux_output_dim;
         let ranges: Vec<std::ops::Range<usize>> = (0..b.div_ceil(SHARD))
@@ -174,7 +180,7 @@ impl Step {
             batch,
             heads,
             b,
-            weight,
+            aux_weight,
             chunk_width,
             aux_width,
         };
@@ -287,7 +293,8 @@ struct ShardPass<'a> {
     batch: &'a [&'a TrainingSample],
     heads: Heads,
     b: usize,
-    weight: f64,
+    /// L_2D's weight in the total: 1 in Stage 1, λ (`anchor_weight`) in Stage 2.
+    aux_weight: f64,
     chunk_width: usize,
     aux_width: usize,
 }
@@ -328,7 +335,7 @@ impl ShardPass<'_> {
             }
         }
         if self.heads.aux {
-            let scale = (2.0 * self.weight / self.b as f64) as f32;
+            let scale = (2.0 * self.aux_weight / self.b as f64) as f32;
             shard.d_aux.clear();
             for (i, row) in shard.work.aux().chunks_exact(self.aux_width).enumerate() {
                 let target = self.batch[samples.start + i]
