@@ -14,6 +14,25 @@ use crate::robot::Robot;
 use std::collections::BTreeMap;
 use std::path::Path;
 
+/// The plan-time checks of an op that reads the recordings of input `episodes`: `n_real` (at
+/// least 1, and at most the recorded episodes when a `source` feeds them), the robot of a
+/// `source` node, and a mapping file (see [`check_source_mapping`]).
+pub fn check_episode_inputs(
+    n_real: Option<usize>,
+    inputs: &BTreeMap<String, Producer<'_>>,
+) -> Result<(), ParamsError> {
+    if n_real == Some(0) {
+        return Err(
+            ParamsError::at("n_real", "must be at least 1").with_hint("use null for every episode")
+        );
+    }
+    crate::ops::plan_checks::at_most_recorded(n_real, "n_real", "episodes", inputs)?;
+    if let Some(robot) = crate::ops::plan_checks::source_robot("robot", inputs) {
+        robot?;
+    }
+    check_source_mapping(inputs)
+}
+
 /// The mapping of input `mapping` when a `source` node feeds it from a file, parsed at plan
 /// time so a bad mapping fails `plan` at the node.
 pub fn check_source_mapping(inputs: &BTreeMap<String, Producer<'_>>) -> Result<(), ParamsError> {

@@ -4,7 +4,7 @@
 //! datasets"). `gra-repro export TARGET NODE.dataset --to DIR` writes it out where LeRobot's
 //! `LeRobotDataset(repo_id, root=DIR)` opens it; `data.lerobot_dataset` reads it back in.
 
-use super::episode_inputs::{check_source_mapping, read_input_episodes, recording_inputs};
+use super::episode_inputs::{check_episode_inputs, read_input_episodes, recording_inputs};
 use crate::artifact_formats::sources::camera_from_bytes;
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
@@ -91,18 +91,10 @@ impl TypedOp for LeRobotExport {
         params: &Params,
         inputs: &BTreeMap<String, Producer<'_>>,
     ) -> Result<(), ParamsError> {
-        crate::ops::plan_checks::at_most_recorded(params.n_real, "n_real", "episodes", inputs)?;
-        if let Some(robot) = crate::ops::plan_checks::source_robot("robot", inputs) {
-            robot?;
-        }
-        check_source_mapping(inputs)
+        check_episode_inputs(params.n_real, inputs)
     }
 
     fn check(params: &Params, _context: &PrepareContext) -> Result<serde_json::Value, ParamsError> {
-        if params.n_real == Some(0) {
-            return Err(ParamsError::at("n_real", "must be at least 1")
-                .with_hint("use null for every episode"));
-        }
         if params.horizon == 0 {
             return Err(ParamsError::at(
                 "horizon",

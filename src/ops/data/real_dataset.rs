@@ -9,7 +9,7 @@
 //! validated as `gra-repro episode check` validates it, and all problems of all recordings
 //! are one error naming the user's files.
 
-use super::episode_inputs::{check_source_mapping, read_input_episodes, recording_inputs};
+use super::episode_inputs::{check_episode_inputs, read_input_episodes, recording_inputs};
 use crate::artifact_formats::sources::camera_from_bytes;
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
@@ -68,18 +68,10 @@ impl TypedOp for RealDataset {
         params: &Params,
         inputs: &BTreeMap<String, Producer<'_>>,
     ) -> Result<(), ParamsError> {
-        crate::ops::plan_checks::at_most_recorded(params.n_real, "n_real", "episodes", inputs)?;
-        if let Some(robot) = crate::ops::plan_checks::source_robot("robot", inputs) {
-            robot?;
-        }
-        check_source_mapping(inputs)
+        check_episode_inputs(params.n_real, inputs)
     }
 
     fn check(params: &Params, _context: &PrepareContext) -> Result<serde_json::Value, ParamsError> {
-        if params.n_real == Some(0) {
-            return Err(ParamsError::at("n_real", "must be at least 1")
-                .with_hint("use null for every episode"));
-        }
         if params.rows.chunk.length == 0 {
             return Err(ParamsError::at(
                 "chunk",
