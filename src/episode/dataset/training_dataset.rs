@@ -367,31 +367,40 @@ impl TrainingDataset {
         Ok(())
     }
 
-    /// The file bytes (format in the module doc).
+    /// The file bytes (format in the module doc): [`Self::write_to`] into memory.
     pub fn to_bytes(&self) -> Vec<u8> {
-        // Plain data always serializes.
-        let json = serde_json::to_vec(&self.info).unwrap_or_default();
         let mut out = Vec::with_capacity(
             HEADER_BYTES
-                + json.len()
                 + self.pixels.len()
                 + 4 * (self.actions.len() + self.waypoints.len())
-                + 1024,
+                + 4096,
         );
-        out.extend_from_slice(&DATASET_MAGIC);
+        // Writing into a Vec cannot fail.
+        self.write_to(&mut out)
+            .expect("writing a dataset into memory cannot fail");
+        out
+    }
+
+    /// Writes the file bytes (the same as [`Self::to_bytes`]) to `sink`, column by column, so a
+    /// large dataset goes to a file without a second copy of it in memory.
+    pub fn write_to(&self, sink: &mut impl std::io::Write) -> std::io::Result<()> {
+        // Plain data always serializes.
+        let json = serde_json::to_vec(&self.info).unwrap_or_default();
+        let mut out = Aligned { sink, at: 0 };
+        out.put(&DATASET_MAGIC)?;
         for v in [DATASET_VERSION, self.len() as u32, json.len() as u32] {
-            out.extend_from_slice(&v.to_le_bytes());
+            out.put(&v.to_le_bytes())?;
         }
-        out.resize(HEADER_BYTES, 0);
-        out.extend_from_slice(&json);
-        let pad = |out: &mut Vec<u8>| out.resize(out.len().div_ceil(ALIGN) * ALIGN, 0);
-        pad(&mut out);
-        out.extend_from_slice(&self.pixels);
+        out.pad_to(HEADER_BYTES)?;
+        out.put(&json)?;
+        out.align()?;
+        out.put(&self.pixels)?;
+        let mut buffer = Vec::new();
         for column in [&self.episode_index, &self.step_index, &self.instruction_id] {
-            pad(&mut out);
-            for v in column.iter() {
-                out.extend_from_slice(&v.to_le_bytes());
-            }
+            out.align()?;
+            buffer.clear();
+            buffer.extend(column.iter().flat_map(|v| v.to_le_bytes()));
+            out.put(&buffer)?;
         }
         for column in [
             &self.actions,
@@ -399,12 +408,12 @@ impl TrainingDataset {
             &self.ee_normalized,
             &self.proprio,
         ] {
-            pad(&mut out);
-            for v in column.iter() {
-                out.extend_from_slice(&v.to_le_bytes());
-            }
+            out.align()?;
+            buffer.clear();
+            buffer.extend(column.iter().flat_map(|v| v.to_le_bytes()));
+            out.put(&buffer)?;
         }
-        out
+        Ok(())
     }
 
     /// Parses file bytes; `file` names the file in errors.
@@ -571,6 +580,35 @@ fn parse_head(bytes: &[u8], file: &Path) -> Result<(DatasetInfo, usize, usize), 
     let info: DatasetInfo =
         serde_json::from_slice(json).map_err(|e| bad_dataset(file, format!("JSON block: {e}")))?;
     Ok((info, n, (HEADER_BYTES + json_len).div_ceil(ALIGN) * ALIGN))
+}
+
+/// A sink that counts what was written, for the format's zero padding.
+struct Aligned<'a, W: std::io::Write> {
+    sink: &'a mut W,
+    at: usize,
+}
+
+impl<W: std::io::Write> Aligned<'_, W> {
+    fn put(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        self.sink.write_all(bytes)?;
+        self.at += bytes.len();
+        Ok(())
+    }
+
+    /// Zeros up to offset `to` (nothing when already past it).
+    fn pad_to(&mut self, to: usize) -> std::io::Result<()> {
+        const ZEROS: [u8; 64] = [0; 64];
+        while self.at < to {
+            let n = (to - self.at).min(ZEROS.len());
+            self.put(&ZEROS[..n])?;
+        }
+        Ok(())
+    }
+
+    /// Zeros up to the next multiple of [`ALIGN`].
+    fn align(&mut self) -> std::io::Result<()> {
+        self.pad_to(self.at.div_ceil(ALIGN) * ALIGN)
+    }
 }
 
 #[cfg(test)]

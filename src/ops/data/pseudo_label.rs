@@ -134,7 +134,7 @@ impl TypedOp for PseudoLabel {
             labelled.len(),
             syn.len()
         ));
-        ctx.put_output_bytes("dataset", &labelled.to_bytes())?;
+        ctx.put_output_written("dataset", |sink| labelled.write_to(sink))?;
         Ok(())
     }
 }

@@ -107,12 +107,14 @@ impl TypedOp for RealDataset {
             dataset.len(),
             episodes.len()
         ));
+        // The rows hold their own frames: the episodes' go before the dataset is written.
+        drop(episodes);
         let stats = dataset
             .info
             .action_stats
             .clone()
             .ok_or_else(|| OpError::new("the real dataset came without action statistics"))?;
-        context.put_output_bytes("dataset", &dataset.to_bytes())?;
+        context.put_output_written("dataset", |sink| dataset.write_to(sink))?;
         context.put_output_bytes("stats", stats.to_json().as_bytes())?;
         Ok(())
     }
