@@ -32,6 +32,7 @@ pub mod human_hand;
 pub mod object_rules;
 pub mod operator;
 pub mod pictures;
+pub mod protocol;
 pub mod recorded_trials;
 pub mod render;
 pub mod scene;

@@ -1,7 +1,8 @@
 //! The parameters of `eval.closed_loop` and the domain's evaluation protocol they give.
 
-use crate::world::evaluate::{EvalParams, Protocol};
+use crate::world::evaluate::EvalParams;
 use crate::world::operator::OperatorParams;
+use crate::world::protocol::Protocol;
 use crate::world::scene::SceneParams;
 use crate::world::task::Task;
 use schemars::JsonSchema;
