@@ -24,6 +24,7 @@ mod measure_columns;
 mod pipeline_ops;
 mod plan;
 mod replicates;
+mod rlds;
 mod run;
 mod schema;
 mod show_gc;

@@ -70,6 +70,11 @@ pub struct Built {
 }
 
 impl Built {
+    /// The project the recipe was built in (its store, for `export`).
+    pub fn project(&self) -> &Project {
+        &self.project
+    }
+
     pub fn digest(&self, node: &str, output: &str) -> Digest {
         let suffix = format!("› {node}");
         let found = self.json["nodes"]

@@ -31,6 +31,7 @@ pub fn registry() -> Registry {
         Typed::<data::lerobot_export::LeRobotExport>::boxed(),
         Typed::<data::pseudo_label::PseudoLabel>::boxed(),
         Typed::<data::real_dataset::RealDataset>::boxed(),
+        Typed::<data::rlds_export::RldsExport>::boxed(),
         Typed::<data::syn_dataset::SynDataset>::boxed(),
         Typed::<diag::label_alignment::LabelAlignment>::boxed(),
         Typed::<diag::preservation_gap::PreservationGap>::boxed(),

@@ -1,4 +1,4 @@
-//! The dataset side: episodes turned into what training reads, and LeRobot datasets.
+//! The dataset side: episodes turned into what training reads, and LeRobot and RLDS datasets.
 //!
 //! - [`action_chunks`]: Δa per step, chunks of L actions with OFT's drop-tail rule or padding.
 //! - [`action_normalization`]: OpenVLA-OFT's bounds_q99 statistics and normalization.
@@ -8,6 +8,7 @@
 //! - [`training_dataset`]: the binary training-dataset file (pixels memory-mapped on load).
 //! - [`dataset_split`]: episode-level train/validation splits.
 //! - [`lerobot`]: LeRobot's v3.0 dataset format, written and read.
+//! - [`rlds`]: RLDS episodes in TFDS's format (TFRecord shards), written.
 
 pub mod action_chunks;
 pub mod action_normalization;
@@ -16,6 +17,7 @@ pub mod frame_resize;
 pub mod lerobot;
 pub mod proprio;
 pub mod real_dataset;
+pub mod rlds;
 pub mod syn_dataset;
 pub mod training_dataset;
 

@@ -1,5 +1,6 @@
 //! `data.*`: ops that build training data: the real and synthetic datasets, the HaMeR
-//! importer, IDM pseudo-labels, and LeRobot datasets out and in (docs/formats.md).
+//! importer, IDM pseudo-labels, LeRobot datasets out and in, and RLDS datasets out
+//! (docs/formats.md).
 
 pub mod episode_inputs;
 pub mod import_hamer;
@@ -7,4 +8,5 @@ pub mod lerobot_dataset;
 pub mod lerobot_export;
 pub mod pseudo_label;
 pub mod real_dataset;
+pub mod rlds_export;
 pub mod syn_dataset;
