@@ -1,8 +1,8 @@
-//! What every op that reads recordings shares (`data.real_dataset`, `data.lerobot_export`):
-//! the optional inputs `mapping` (a reader mapping file, checked at plan time when a `source`
-//! node feeds it) and `robot` (the URDF for joint names and FK), the node's `task` and
-//! `instruction` over the mapping's, the one reader with progress counts (episodes, frames),
-//! and a read error that names the user's files with the fix.
+//! What every op that reads recordings shares (`data.real_dataset`, `data.lerobot_export`,
+//! `data.rlds_export`): the optional inputs `mapping` (a reader mapping file, checked at plan
+//! time when a `source` node feeds it) and `robot` (the URDF for joint names and FK), the
+//! node's `task` and `instruction` over the mapping's, the one reader with progress counts
+//! (episodes, frames), and a read error that names the user's files with the fix.
 
 use crate::artifact_formats::FormatError;
 use crate::artifact_formats::episode_tree::{episode_files, read_recordings_with};

@@ -9,7 +9,6 @@ use super::episode_inputs::{check_source_mapping, read_input_episodes, recording
 use crate::artifact_formats::sources::camera_from_bytes;
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
-use crate::episode::dataset::rlds::writer::{is_dataset_name, is_version};
 use crate::episode::dataset::rlds::{RldsOptions, write_rlds_dataset};
 use crate::episode::{ReadOptions, ReadSetup};
 use schemars::JsonSchema;
@@ -67,6 +66,17 @@ fn default_shard_mb() -> usize {
     256
 }
 
+/// The domain writer's options of the parameters.
+fn options(params: &Params) -> RldsOptions {
+    RldsOptions {
+        name: params.name.clone(),
+        version: params.version.clone(),
+        image_size: params.image_size.map(|[w, h]| (w, h)),
+        horizon: params.horizon,
+        shard_mb: params.shard_mb,
+    }
+}
+
 pub struct RldsExport;
 
 impl TypedOp for RldsExport {
@@ -107,44 +117,14 @@ impl TypedOp for RldsExport {
     }
 
     fn check(params: &Params, _context: &PrepareContext) -> Result<serde_json::Value, ParamsError> {
-        if !is_dataset_name(&params.name) {
-            return Err(ParamsError::at(
-                "name",
-                format!("`{}` is not a TFDS dataset name", params.name),
-            )
-            .with_hint(
-                "use lower-case letters, digits and `_`, starting with a letter, e.g. \
-                 `gra_cube_pad_real`",
-            ));
-        }
-        if !is_version(&params.version) {
-            return Err(ParamsError::at(
-                "version",
-                format!("`{}` is not MAJOR.MINOR.PATCH", params.version),
-            )
-            .with_hint("write it like `1.0.0`"));
-        }
         if params.n_real == Some(0) {
             return Err(ParamsError::at("n_real", "must be at least 1")
                 .with_hint("use null for every episode"));
         }
-        if params.horizon == 0 {
-            return Err(ParamsError::at(
-                "horizon",
-                "the waypoint horizon K must be at least 1",
-            ));
+        match options(params).problem() {
+            Some(p) => Err(ParamsError::at(p.field, p.detail).with_hint(p.fix)),
+            None => Ok(serde_json::Value::Null),
         }
-        if params.shard_mb == 0 {
-            return Err(ParamsError::at("shard_mb", "must be at least 1"));
-        }
-        if params.image_size.is_some_and(|[w, h]| w == 0 || h == 0) {
-            return Err(
-                ParamsError::at("image_size", "a width or height of 0").with_hint(
-                    "give [width, height] of at least 1 pixel, or null for the recorded size",
-                ),
-            );
-        }
-        Ok(serde_json::Value::Null)
     }
 
     fn run(params: &Params, context: &mut RunContext<'_>) -> Result<(), OpError> {
@@ -163,17 +143,11 @@ impl TypedOp for RldsExport {
         };
         let episodes = read_input_episodes(context, &params.read, &setup, params.n_real)?;
         let out = context.work_dir().join("rlds");
-        let options = RldsOptions {
-            name: params.name.clone(),
-            version: params.version.clone(),
-            image_size: params.image_size.map(|[w, h]| (w, h)),
-            horizon: params.horizon,
-            shard_mb: params.shard_mb,
-        };
-        let summary = write_rlds_dataset(&out, &episodes, &camera, &options).map_err(|e| {
-            let e = e.within(&out, "rlds");
-            OpError::new(format!("`{}`: {}", e.file.display(), e.detail)).with_hint(e.fix)
-        })?;
+        let summary =
+            write_rlds_dataset(&out, &episodes, &camera, &options(params)).map_err(|e| {
+                let e = e.within(&out, "rlds");
+                OpError::new(format!("`{}`: {}", e.file.display(), e.detail)).with_hint(e.fix)
+            })?;
         context.log(format!(
             "{} episodes, {} steps in {} shards ({} bytes of examples)",
             summary.episodes,

@@ -36,7 +36,9 @@ pub mod tfrecord;
 pub mod writer;
 
 pub use error::RldsError;
-pub use writer::{RldsOptions, RldsSummary, step_state, version_dir, write_rlds_dataset};
+pub use writer::{
+    OptionProblem, RldsOptions, RldsSummary, step_state, version_dir, write_rlds_dataset,
+};
 
 /// The one split gra-repro writes.
 pub const SPLIT: &str = "train";

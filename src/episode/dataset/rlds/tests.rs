@@ -255,7 +255,7 @@ fn bad_options_and_episodes_name_the_fix() {
         },
         &original,
     );
-    assert_eq!(e.detail, "`Gra-Real` is not a TFDS dataset name");
+    assert_eq!(e.detail, "name: `Gra-Real` is not a TFDS dataset name");
     assert!(e.fix.contains("lower-case"), "{e}");
     let e = fails(
         RldsOptions {

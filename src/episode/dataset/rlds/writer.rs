@@ -68,33 +68,73 @@ pub fn is_version(version: &str) -> bool {
             .all(|p| !p.is_empty() && p.len() <= 9 && p.bytes().all(|b| b.is_ascii_digit()))
 }
 
+/// What is wrong with one option: the field (as the op's parameter is named), what, the fix.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct OptionProblem {
+    pub field: &'static str,
+    pub detail: String,
+    pub fix: String,
+}
+
+impl RldsOptions {
+    /// The first option that cannot be written, if any (the op checks it at plan time).
+    pub fn problem(&self) -> Option<OptionProblem> {
+        let problem = |field, detail: String, fix: &str| {
+            Some(OptionProblem {
+                field,
+                detail,
+                fix: fix.to_string(),
+            })
+        };
+        if !is_dataset_name(&self.name) {
+            return problem(
+                "name",
+                format!("`{}` is not a TFDS dataset name", self.name),
+                "use lower-case letters, digits and `_`, starting with a letter, e.g. \
+                 `gra_cube_pad_real`",
+            );
+        }
+        if !is_version(&self.version) {
+            return problem(
+                "version",
+                format!("version `{}` is not MAJOR.MINOR.PATCH", self.version),
+                "write it like `1.0.0`",
+            );
+        }
+        if self.horizon == 0 {
+            return problem(
+                "horizon",
+                "the waypoint horizon K must be at least 1".into(),
+                "use the paper's 8",
+            );
+        }
+        if self.shard_mb == 0 {
+            return problem(
+                "shard_mb",
+                "must be at least 1".into(),
+                "use 256, the default",
+            );
+        }
+        if self.image_size.is_some_and(|(w, h)| w == 0 || h == 0) {
+            return problem(
+                "image_size",
+                "a width or height of 0 pixels".into(),
+                "give [width, height] of at least 1 pixel, or null for the recorded size",
+            );
+        }
+        None
+    }
+}
+
 fn check_options(dir: &Path, options: &RldsOptions) -> Result<(), RldsError> {
-    let refuse = |detail: String, fix: &str| Err(RldsError::new(dir, detail, fix));
-    if !is_dataset_name(&options.name) {
-        return refuse(
-            format!("`{}` is not a TFDS dataset name", options.name),
-            "use lower-case letters, digits and `_`, starting with a letter, e.g. `gra_cube_pad_real`",
-        );
+    match options.problem() {
+        Some(p) => Err(RldsError::new(
+            dir,
+            format!("{}: {}", p.field, p.detail),
+            p.fix,
+        )),
+        None => Ok(()),
     }
-    if !is_version(&options.version) {
-        return refuse(
-            format!("version `{}` is not MAJOR.MINOR.PATCH", options.version),
-            "write it like `1.0.0`",
-        );
-    }
-    if options.horizon == 0 || options.shard_mb == 0 {
-        return refuse(
-            "horizon and shard_mb must be at least 1".into(),
-            "raise the one that is 0",
-        );
-    }
-    if options.image_size.is_some_and(|(w, h)| w == 0 || h == 0) {
-        return refuse(
-            "an image size of 0 pixels".into(),
-            "give a width and a height of at least 1",
-        );
-    }
-    Ok(())
 }
 
 /// The shape every episode must share, taken from the first.
