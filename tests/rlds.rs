@@ -3,13 +3,14 @@
 //! and, with `GRA_REPRO_TFDS_TESTS=1` (CI installs TensorFlow and tensorflow_datasets), read
 //! back with `tensorflow_datasets` and compared step for step with the source episodes
 //! (`tests/fixtures/check_rlds_export.py`). Without it the TFDS check is skipped with a
-//! printed reason.
+//! printed reason. A native Franka + RealSense rosbag2 folder reaches it too, with only the
+//! mapping `episode mapping-template` wrote.
 
-use crate::pipeline_ops::{build, sources};
+use crate::pipeline_ops::{build, build_in, sources};
 use crate::support::Project;
-use gra_repro::artifact_formats::episode_tree::read_episode_tree;
-use gra_repro::artifact_formats::sources::camera_from_bytes;
-use gra_repro::episode::{Episode, ReadOptions};
+use gra_repro::artifact_formats::episode_tree::{read_episode_tree, read_recordings};
+use gra_repro::artifact_formats::sources::{camera_from_bytes, robot_from_bytes};
+use gra_repro::episode::{Episode, EpisodeMapping, ReadOptions, ReadSetup};
 use serde_json::{Value, json};
 use std::path::Path;
 use std::process::Command;
@@ -37,7 +38,7 @@ horizon = 4
 /// What every step of `episodes` must read back as, computed here from the episodes (not by
 /// the writer's code): the image's pixels, the state (EE position, roll-pitch-yaw, two fingers
 /// at half the opening), joints, action, waypoints, flags and reward.
-fn expected(episodes: &[Episode], camera: &gra_repro::camera::Camera) -> Value {
+fn expected(episodes: &[Episode], camera: &gra_repro::camera::Camera, name: &str) -> Value {
     let episodes: Vec<Value> = (episodes.iter())
         .map(|episode| {
             let poses: Vec<_> = episode.steps.iter().map(|s| s.ee_pose).collect();
@@ -75,7 +76,7 @@ fn expected(episodes: &[Episode], camera: &gra_repro::camera::Camera) -> Value {
             })
         })
         .collect();
-    json!({ "name": NAME, "version": "1.0.0", "episodes": episodes })
+    json!({ "name": name, "version": "1.0.0", "episodes": episodes })
 }
 
 /// Whether the TFDS check runs: only with `GRA_REPRO_TFDS_TESTS=1` (CI), where a missing
@@ -162,7 +163,11 @@ fn an_exported_rlds_dataset_reads_back_in_tfds_step_for_step() {
     );
     let camera = camera_from_bytes(&std::fs::read(camera_file).unwrap(), "camera").unwrap();
     let expected_file = project.path().join("expected.json");
-    std::fs::write(&expected_file, expected(&episodes, &camera).to_string()).unwrap();
+    std::fs::write(
+        &expected_file,
+        expected(&episodes, &camera, NAME).to_string(),
+    )
+    .unwrap();
     check_with_tfds(&exported.join("rlds"), &expected_file, 3);
 }
 
@@ -188,6 +193,91 @@ fn check_with_tfds(data_dir: &Path, expected: &Path, episodes: usize) {
     assert_eq!(seen["episodes"], episodes, "{seen}");
     assert_eq!(seen["steps_compared"], seen["steps"], "{seen}");
     assert_eq!(seen["tfds_builder_by_name"], true, "{seen}");
+    // TFDS's own serializer writes the same keys, list kinds and values.
+    assert_eq!(
+        seen["tfds_reserialized_keys"].as_array().map(Vec::len),
+        Some(15),
+        "{seen}"
+    );
+}
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+fn d435() -> gra_repro::camera::Camera {
+    let file = format!("{ROOT}/cameras/d435_third_person.toml");
+    camera_from_bytes(&std::fs::read(file).unwrap(), "camera").unwrap()
+}
+
+/// A native rosbag2 folder (fingers merged into `/joint_states`) with the mapping
+/// `episode mapping-template` writes, the task and instruction in the node: the RLDS steps
+/// are the recording's steps read through that mapping.
+#[test]
+fn a_native_bag_with_a_template_mapping_reaches_rlds_and_reads_back_in_tfds() {
+    if !crate::user_bags::python_ready() {
+        return;
+    }
+    let project = Project::new();
+    crate::user_bags::write_bag(&project, "bags/demo_000", "merged_fingers");
+    let output = project.run(&[
+        "episode",
+        "mapping-template",
+        "bags/demo_000",
+        "--out",
+        "m.toml",
+    ]);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let instruction = "put the cube on the pad";
+    let nodes = format!(
+        r#"
+[node.bags]
+op = "source"
+path = "../bags"
+
+[node.mapping]
+op = "source"
+path = "../m.toml"
+
+[node.rlds]
+op = "data.rlds_export"
+in = {{ episodes = "bags.out", camera = "camera.out", mapping = "mapping.out", robot = "robot.out" }}
+name = "gra_native_real"
+horizon = {HORIZON}
+task = "cube_pad"
+instruction = "{instruction}"
+"#
+    );
+    let root = project.path().to_path_buf();
+    let built = build_in(project, &[nodes.as_str()]);
+    let tree = built.path("rlds", "rlds");
+    assert!(
+        tree.join("gra_native_real/1.0.0/dataset_info.json")
+            .is_file()
+    );
+    if !tfds_tests() {
+        return;
+    }
+    let text = std::fs::read_to_string(root.join("m.toml")).unwrap();
+    let mut mapping = EpisodeMapping::from_toml(&text, Path::new("m.toml")).unwrap();
+    mapping.episode.task = Some("cube_pad".into());
+    mapping.episode.instruction = Some(instruction.into());
+    let urdf = std::fs::read(format!("{ROOT}/robots/fr3.urdf")).unwrap();
+    let (_, robot) = robot_from_bytes(&urdf, "robot").unwrap();
+    let setup = ReadSetup {
+        mapping: Some(&mapping),
+        robot: Some(&robot),
+        ..Default::default()
+    };
+    let episodes =
+        read_recordings(&root.join("bags"), &ReadOptions::default(), &setup, None).unwrap();
+    assert_eq!(episodes[0].meta.instruction, instruction);
+    let expected_file = root.join("expected.json");
+    let want = expected(&episodes, &d435(), "gra_native_real");
+    std::fs::write(&expected_file, want.to_string()).unwrap();
+    check_with_tfds(&tree, &expected_file, 1);
 }
 
 #[test]

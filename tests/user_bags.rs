@@ -20,7 +20,7 @@ const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 const INSTRUCTION: &str = "put the cube on the pad";
 
 /// Whether the bag writer can run here; `false` (the test returns) with a printed reason.
-fn python_ready() -> bool {
+pub fn python_ready() -> bool {
     let ready = Command::new("python3")
         .args(["-c", "import rosbags, numpy"])
         .status()
@@ -36,7 +36,7 @@ fn python_ready() -> bool {
 }
 
 /// Writes the fixture bag `variant` as the rosbag2 folder `relative` of the project.
-fn write_bag(project: &Project, relative: &str, variant: &str) {
+pub fn write_bag(project: &Project, relative: &str, variant: &str) {
     let out = project.path().join(relative);
     std::fs::create_dir_all(out.parent().unwrap()).unwrap();
     let status = Command::new("python3")
