@@ -5,7 +5,7 @@
 //! where `tfds.builder_from_directory(DIR/rlds/<name>/<version>)` and OpenVLA-OFT's
 //! `finetune.py --data_root_dir DIR/rlds --dataset_name <name>` open it.
 
-use super::episode_inputs::{check_source_mapping, read_input_episodes, recording_inputs};
+use super::episode_inputs::{check_episode_inputs, read_input_episodes, recording_inputs};
 use crate::artifact_formats::sources::camera_from_bytes;
 use crate::engine::op::{OpError, ParamsError, PrepareContext, Producer, Signature, TypedOp};
 use crate::engine::run_context::RunContext;
@@ -109,18 +109,10 @@ impl TypedOp for RldsExport {
         params: &Params,
         inputs: &BTreeMap<String, Producer<'_>>,
     ) -> Result<(), ParamsError> {
-        crate::ops::plan_checks::at_most_recorded(params.n_real, "n_real", "episodes", inputs)?;
-        if let Some(robot) = crate::ops::plan_checks::source_robot("robot", inputs) {
-            robot?;
-        }
-        check_source_mapping(inputs)
+        check_episode_inputs(params.n_real, inputs)
     }
 
     fn check(params: &Params, _context: &PrepareContext) -> Result<serde_json::Value, ParamsError> {
-        if params.n_real == Some(0) {
-            return Err(ParamsError::at("n_real", "must be at least 1")
-                .with_hint("use null for every episode"));
-        }
         match options(params).problem() {
             Some(p) => Err(ParamsError::at(p.field, p.detail).with_hint(p.fix)),
             None => Ok(serde_json::Value::Null),
