@@ -70,6 +70,15 @@ impl TempFile {
         ))
     }
 
+    /// Takes charge of a name already made under `v1/tmp/` (a hard link to a user's file):
+    /// dropping it unpublished removes that name only.
+    pub(crate) fn adopt(path: PathBuf) -> TempFile {
+        TempFile {
+            path,
+            published: false,
+        }
+    }
+
     pub(crate) fn path(&self) -> &Path {
         &self.path
     }

@@ -6,6 +6,7 @@
 //! run rebuilds it and `gc` finds nothing it cannot read.
 
 use std::fs;
+use std::os::unix::fs::MetadataExt;
 
 use serde::Serialize;
 
@@ -27,6 +28,9 @@ pub struct AuditReport {
     pub problems: Vec<String>,
     /// Objects and records moved aside (with `repair`).
     pub quarantined: usize,
+    /// Objects that share their inode with a file outside the store (`run --source-mode
+    /// link`): a program writing that file in place changes them, which this audit reports.
+    pub linked: usize,
 }
 
 impl Store {
@@ -51,12 +55,21 @@ impl Store {
         for digest in self.object_digests()? {
             report.objects += 1;
             let path = self.object_path(&digest);
-            report.bytes += fs::symlink_metadata(&path).map_or(0, |m| m.len());
+            let metadata = fs::symlink_metadata(&path).ok();
+            report.bytes += metadata.as_ref().map_or(0, |m| m.len());
+            let linked = metadata.is_some_and(|m| m.nlink() > 1);
+            report.linked += usize::from(linked);
             let actual = hash_file(&path)?;
             if actual != digest {
-                report
-                    .problems
-                    .push(format!("object {digest}: its bytes hash to {actual}"));
+                report.problems.push(if linked {
+                    format!(
+                        "object {digest}: its bytes hash to {actual}; it is a hard link to a \
+                         file outside the store (run --source-mode link), which was written in \
+                         place: re-run to store the file as it is now, or restore it"
+                    )
+                } else {
+                    format!("object {digest}: its bytes hash to {actual}")
+                });
                 if repair {
                     let _moved = self.corrupt(&digest, actual);
                     report.quarantined += 1;

@@ -33,6 +33,8 @@ pub struct Store {
     verified: Mutex<BTreeSet<Digest>>,
     /// The key that signs node records (`record_key.rs`).
     pub(crate) record_key: super::record_key::RecordKey,
+    /// How `import_file` and `import_dir` bring files in by default (`ingest.rs`).
+    pub(crate) ingest_mode: super::ingest::IngestMode,
 }
 
 impl std::fmt::Debug for Store {
@@ -100,6 +102,7 @@ impl Store {
             version_dir,
             store_lock,
             verified: Mutex::new(BTreeSet::new()),
+            ingest_mode: super::ingest::IngestMode::default(),
             record_key,
         })
     }
