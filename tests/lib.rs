@@ -28,6 +28,7 @@ mod run;
 mod schema;
 mod show_gc;
 mod slurm;
+mod source_mode;
 mod train_ops;
 mod user_bags;
 mod verify;

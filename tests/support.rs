@@ -92,6 +92,19 @@ pub fn render(root: &Path, output: &Output) -> String {
 
 pub fn filter(root: &Path, text: &str) -> String {
     let mut text = text.replace(&root.display().to_string(), "[TEMP]");
+    // How a source entered the store depends on the temp folder's file system (reflink or
+    // copy): `show` prints it, tests/source_mode.rs checks it.
+    text = text
+        .split('\n')
+        .map(|line| {
+            if line.starts_with("  stored   ") {
+                "  stored   [HOW]"
+            } else {
+                line
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
     if let Ok(canonical) = std::fs::canonicalize(root) {
         text = text.replace(&canonical.display().to_string(), "[TEMP]");
     }

@@ -1,11 +1,13 @@
 //! Which executor a `run` uses and its settings: `--executor local|slurm` (or
 //! `GRA_REPRO_EXECUTOR`, or `[executor] kind` of the project file), and for Slurm the
 //! `[executor.slurm]` table of `gra-repro.toml` at the project root, each field overridable on
-//! the command line.
+//! the command line. The project file's `[store] source_mode` is the default of `run
+//! --source-mode` (`source_mode` below).
 
 use super::common::Failure;
 use crate::engine::slurm::SlurmSettings;
 use crate::recipe::project::find_project_root;
+use crate::store::IngestMode;
 use schemars::JsonSchema;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -50,12 +52,58 @@ pub struct ExecutorArgs {
     pub poll_interval: Option<f64>,
 }
 
-/// The project file: `[executor]` only, so far.
+/// The project file: `[executor]` and `[store]`.
 #[derive(Debug, Default, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ProjectFile {
     #[serde(default)]
     pub executor: ExecutorFile,
+    #[serde(default)]
+    pub store: StoreFile,
+}
+
+/// `[store]`: how `source` nodes bring files in.
+#[derive(Debug, Default, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct StoreFile {
+    pub source_mode: Option<SourceMode>,
+}
+
+/// How a `source` node's files enter the store (README.md, "The store"). The node's key and
+/// its object's bytes are the same in every mode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Deserialize, JsonSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum SourceMode {
+    /// A reflink where the file system can (XFS, Btrfs), else a copy; your file is untouched.
+    Auto,
+    /// Always a copy of the bytes.
+    Copy,
+    /// A reflink, else a read-only hard link to your file (same file system), else a copy.
+    Link,
+}
+
+impl SourceMode {
+    pub fn ingest_mode(self) -> IngestMode {
+        match self {
+            SourceMode::Auto => IngestMode::Auto,
+            SourceMode::Copy => IngestMode::Copy,
+            SourceMode::Link => IngestMode::Link,
+        }
+    }
+}
+
+/// The source mode of a run of `file`: the flag, else `[store] source_mode` of the project
+/// file, else `auto`.
+pub fn source_mode(file: &Path, flag: Option<SourceMode>) -> Result<IngestMode, Failure> {
+    let mode = match flag {
+        Some(mode) => mode,
+        None => read_project_file(file)?
+            .0
+            .store
+            .source_mode
+            .unwrap_or(SourceMode::Auto),
+    };
+    Ok(mode.ingest_mode())
 }
 
 /// `[executor]`: the default kind and the Slurm settings.
@@ -146,8 +194,9 @@ fn read_project_file(file: &Path) -> Result<(ProjectFile, Option<PathBuf>), Fail
     let project: ProjectFile = toml::from_str(&text).map_err(|e| {
         Failure::Usage(format!(
             "error: {}: {e}\nhelp: the project file holds `[executor]` (`kind = \"local\"` or \
-             `\"slurm\"`) and `[executor.slurm]` (partition, account, qos, sbatch_args, \
-             poll_interval_s, program); see README.md, \"Running on a cluster\"",
+             `\"slurm\"`), `[executor.slurm]` (partition, account, qos, sbatch_args, \
+             poll_interval_s, program) and `[store]` (`source_mode = \"auto\"`, `\"copy\"` or \
+             `\"link\"`); see README.md, \"Running on a cluster\" and \"The store\"",
             crate::recipe::sources::display_path(&path)
         ))
     })?;
@@ -169,5 +218,13 @@ mod tests {
         assert_eq!(project.executor.slurm.partition.as_deref(), Some("gpu"));
         assert_eq!(project.executor.slurm.poll_interval_s, 5.0);
         assert!(toml::from_str::<ProjectFile>("[executor.slurm]\npartiton = \"x\"\n").is_err());
+    }
+
+    #[test]
+    fn the_project_file_reads_its_source_mode() {
+        let project: ProjectFile = toml::from_str("[store]\nsource_mode = \"link\"\n").unwrap();
+        assert_eq!(project.store.source_mode, Some(SourceMode::Link));
+        assert_eq!(ProjectFile::default().store.source_mode, None);
+        assert!(toml::from_str::<ProjectFile>("[store]\nsource_mode = \"symlink\"\n").is_err());
     }
 }

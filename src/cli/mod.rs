@@ -68,6 +68,11 @@ pub enum Command {
         /// Re-hash every object a cache hit names (by default presence and size are checked).
         #[arg(long)]
         paranoid: bool,
+        /// How `source` files enter the store: `auto` (reflink, else copy), `copy`, or `link`
+        /// (reflink, else a read-only hard link to your file, else copy). Default: `[store]
+        /// source_mode` of gra-repro.toml, else `auto`. Keys are the same in every mode.
+        #[arg(long, value_enum)]
+        source_mode: Option<executor::SourceMode>,
         #[command(flatten)]
         executor: executor::ExecutorArgs,
     },
@@ -233,8 +238,9 @@ pub fn main() -> ExitCode {
             ref resolve,
             json,
             paranoid,
+            source_mode,
             ref executor,
-        } => run::run(&cli, file, resolve, executor, json, paranoid),
+        } => run::run(&cli, file, resolve, executor, json, paranoid, source_mode),
         Command::Plan {
             ref file,
             ref resolve,

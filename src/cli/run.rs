@@ -7,12 +7,14 @@
 //! `status` is `cached`, `executed`, `failed`, `skipped`, `submitted` or `not_requested`; `job`
 //! the Slurm job id that ran it, or null). A table whose printed output the store cannot give back
 //! (damaged, deleted) fails with exit 1; the read moved the object aside, so the next run
-//! rebuilds it. `--paranoid` re-hashes every object a cache hit names.
+//! rebuilds it. `--paranoid` re-hashes every object a cache hit names. `--source-mode` (or
+//! `[store] source_mode` of the project file) says how `source` files enter the store; each
+//! source node's log (`show`) says how they did.
 
 use super::common::{
     CommandResult, Failure, display, json_text, load, open_store, print_data, store_failure,
 };
-use super::executor::{Executor, ExecutorArgs, choose};
+use super::executor::{Executor, ExecutorArgs, SourceMode, choose};
 use super::{Cli, ResolveArgs};
 use crate::engine::execute::{ExecuteOptions, Execution, NodeStatus, execute, format_duration};
 use crate::engine::plan::remember_labels;
@@ -30,11 +32,14 @@ pub fn run(
     executor: &ExecutorArgs,
     json: bool,
     paranoid: bool,
+    source_mode: Option<SourceMode>,
 ) -> CommandResult {
     let registry = crate::ops::registry();
     let executor = choose(file, executor)?;
+    let ingest_mode = super::executor::source_mode(file, source_mode)?;
     let target = load(&registry, file, resolve)?;
-    let store = open_store(cli, Some(file))?;
+    let mut store = open_store(cli, Some(file))?;
+    store.set_ingest_mode(ingest_mode);
     let display = display(cli, json);
     let started = Instant::now();
     let options = ExecuteOptions {

@@ -1,5 +1,6 @@
 //! `gra-repro show FILE:NODE | TABLE:ROW/COLUMN | KEY`: provenance — the chain of nodes, their
-//! parameters and digests, and the paths of their output objects.
+//! parameters and digests, the paths of their output objects, and for a `source` node how its
+//! files entered the store (`stored   out: 1 file: 1 by reflink (…)`).
 
 use super::common::{
     CommandResult, Failure, load, node_index, open_store, print_json, store_failure,
@@ -46,8 +47,26 @@ pub fn show(cli: &Cli, target: &str, resolve: &ResolveArgs, json: bool) -> Comma
             println!("  output   {name} = {digest}");
             println!("           {path}");
         }
+        if let Some(key) = node.key.as_deref().filter(|_| node.built)
+            && let Ok(key) = crate::store::Digest::from_hex(key)
+            && let Ok(Some(record)) = store.get_record(&key)
+            && let Some(log) = record.log
+        {
+            print_stored(&store, &log);
+        }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The `stored …` lines of a node's log: how a `source` node's files entered the store
+/// (reflink, hard link or copy; `run --source-mode`).
+fn print_stored(store: &crate::store::Store, log: &crate::store::Digest) {
+    let text = store.read(log).unwrap_or_default();
+    for line in String::from_utf8_lossy(&text).lines() {
+        if let Some(how) = line.strip_prefix("stored ") {
+            println!("  stored   {how}");
+        }
+    }
 }
 
 fn show_key(cli: &Cli, prefix: &str, json: bool) -> CommandResult {
@@ -103,6 +122,7 @@ fn show_key(cli: &Cli, prefix: &str, json: bool) -> CommandResult {
                 "  log      {}",
                 crate::recipe::sources::display_path(&store.object_path(&log))
             );
+            print_stored(&store, &log);
         }
     }
     Ok(ExitCode::SUCCESS)

@@ -1,7 +1,8 @@
 //! `gra-repro store verify [--repair]`: re-hash every object, check every record and run
 //! (`Store::audit`). Exit 0 for a healthy store, 1 when anything is damaged (with `--repair`,
 //! after moving it aside so that the next run rebuilds it). `--json` prints the report:
-//! `{"objects", "bytes", "records", "runs", "problems": [..], "quarantined"}`.
+//! `{"objects", "bytes", "records", "runs", "problems": [..], "quarantined", "linked"}`
+//! (`linked`: objects that are hard links to files outside the store, `run --source-mode link`).
 
 use super::Cli;
 use super::common::{CommandResult, Failure, open_store, print_json, store_failure};
@@ -30,9 +31,14 @@ pub fn store(cli: &Cli, command: &StoreCommand) -> CommandResult {
             println!("{problem}");
         }
         println!(
-            "checked {} objects ({} bytes), {} records, {} runs: {} problems{}",
+            "checked {} objects ({} bytes{}), {} records, {} runs: {} problems{}",
             report.objects,
             report.bytes,
+            if report.linked > 0 {
+                format!("; {} hard-linked to files outside the store", report.linked)
+            } else {
+                String::new()
+            },
             report.records,
             report.runs,
             report.problems.len(),

@@ -180,6 +180,23 @@ impl<'a> RunContext<'a> {
         Ok(digest)
     }
 
+    /// Publishes a file or folder from outside the store (a `source`'s) as an output, each file
+    /// by reflink, hard link or copy as the store's ingest mode (`run --source-mode`) allows,
+    /// and logs how: `stored out: 1 file: 1 by reflink (282.0 MB new, 0.0 MB copied)`.
+    pub fn import_output(&mut self, name: &str, path: &Path) -> Result<Digest, OpError> {
+        self.check_output(name)?;
+        let mode = self.store.ingest_mode();
+        let is_dir = std::fs::metadata(path).is_ok_and(|m| m.is_dir());
+        let (digest, ingest) = if is_dir {
+            self.store.import_dir(path, mode)?
+        } else {
+            self.store.import_file(path, mode)?
+        };
+        self.log(format!("stored {name}: {}", ingest.summary()));
+        self.outputs.insert(name.to_string(), digest);
+        Ok(digest)
+    }
+
     /// Appends a line to the node's log (kept with its record).
     pub fn log(&mut self, line: impl AsRef<str>) {
         self.log.push_str(line.as_ref());
