@@ -164,36 +164,45 @@ impl<'a> RunContext<'a> {
         self.put_output_bytes(name, canonical_pretty(&value).as_bytes())
     }
 
-    /// Publishes a file as an output.
+    /// Publishes a file as an output: one the op wrote in its work folder is copied into the
+    /// store; any other (a `source`'s) is imported by the store's ingest mode (reflink, hard
+    /// link or copy; `import_output`).
     pub fn put_output_file(&mut self, name: &str, path: &Path) -> Result<Digest, OpError> {
         self.check_output(name)?;
-        let digest = self.store.put_file(path)?;
+        let digest = if path.starts_with(&self.work_dir) {
+            self.store.put_file(path)?
+        } else {
+            self.import_output(name, path, false)?
+        };
         self.outputs.insert(name.to_string(), digest);
         Ok(digest)
     }
 
-    /// Publishes a directory as a tree output.
+    /// Publishes a directory as a tree output (from outside the work folder: imported, as in
+    /// `put_output_file`).
     pub fn put_output_dir(&mut self, name: &str, path: &Path) -> Result<Digest, OpError> {
         self.check_output(name)?;
-        let digest = self.store.put_dir(path)?;
+        let digest = if path.starts_with(&self.work_dir) {
+            self.store.put_dir(path)?
+        } else {
+            self.import_output(name, path, true)?
+        };
         self.outputs.insert(name.to_string(), digest);
         Ok(digest)
     }
 
-    /// Publishes a file or folder from outside the store (a `source`'s) as an output, each file
-    /// by reflink, hard link or copy as the store's ingest mode (`run --source-mode`) allows,
-    /// and logs how: `stored out: 1 file: 1 by reflink (282.0 MB new, 0.0 MB copied)`.
-    pub fn import_output(&mut self, name: &str, path: &Path) -> Result<Digest, OpError> {
-        self.check_output(name)?;
+    /// Publishes a file or folder from outside the node's work folder (a `source`'s: the
+    /// user's file) as an output, each file by reflink, hard link or copy as the store's ingest
+    /// mode (`run --source-mode`) allows, and logs how: `stored out: 1 file: 1 by reflink (…)`.
+    /// Same digest as `put_bytes` of the bytes, whatever the way.
+    fn import_output(&mut self, name: &str, path: &Path, dir: bool) -> Result<Digest, OpError> {
         let mode = self.store.ingest_mode();
-        let is_dir = std::fs::metadata(path).is_ok_and(|m| m.is_dir());
-        let (digest, ingest) = if is_dir {
+        let (digest, ingest) = if dir {
             self.store.import_dir(path, mode)?
         } else {
             self.store.import_file(path, mode)?
         };
         self.log(format!("stored {name}: {}", ingest.summary()));
-        self.outputs.insert(name.to_string(), digest);
         Ok(digest)
     }
 

@@ -98,8 +98,11 @@ impl TypedOp for Source {
             .as_str()
             .unwrap_or_default()
             .to_string();
-        // By reflink, hard link or copy (`run --source-mode`): the digest is the bytes' alike.
-        let digest = context.import_output("out", &path)?;
+        let digest = if context.local["kind"] == "dir" {
+            context.put_output_dir("out", &path)?
+        } else {
+            context.put_output_file("out", &path)?
+        };
         if digest.to_string() != expected {
             return Err(OpError::new(format!(
                 "`{}` changed while the run was starting",
