@@ -3,7 +3,10 @@
 //! scratch space. It knows nothing of recipes, ops or the CLI: it stores bytes and records that
 //! the engine hands it, and guarantees what the engine relies on:
 //!
-//! - an object's bytes always hash to its name, and objects never change (read-only, 0444);
+//! - an object's bytes always hash to its name, and objects never change (read-only, 0444),
+//!   except an object that `import_file` hard-linked to a user's file (`ingest.rs`, `run
+//!   --source-mode link`), which a write to that file in place changes: reads re-hash and
+//!   `audit` names it, so it is never used unnoticed;
 //! - a crash at any point leaves no half object that looks whole: everything is written under
 //!   `tmp/`, fsynced, renamed into place and its directory fsynced; a leftover temp file is
 //!   ignored by readers and deleted by `gc`;
