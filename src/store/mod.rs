@@ -3,7 +3,10 @@
 //! scratch space. It knows nothing of recipes, ops or the CLI: it stores bytes and records that
 //! the engine hands it, and guarantees what the engine relies on:
 //!
-//! - an object's bytes always hash to its name, and objects never change (read-only, 0444);
+//! - an object's bytes always hash to its name, and objects never change (read-only, 0444),
+//!   except an object that `import_file` hard-linked to a user's file (`ingest.rs`, `run
+//!   --source-mode link`), which a write to that file in place changes: reads re-hash and
+//!   `audit` names it, so it is never used unnoticed;
 //! - a crash at any point leaves no half object that looks whole: everything is written under
 //!   `tmp/`, fsynced, renamed into place and its directory fsynced; a leftover temp file is
 //!   ignored by readers and deleted by `gc`;
@@ -47,6 +50,7 @@ mod digest;
 mod error;
 mod export;
 mod gc;
+mod ingest;
 mod job_files;
 mod label_index;
 mod layout;
@@ -67,6 +71,7 @@ pub use canonical_json::to_canonical_json;
 pub use digest::{Digest, hash_bytes, hash_file};
 pub use error::StoreError;
 pub use gc::GcReport;
+pub use ingest::{Ingest, IngestMode, Ingested};
 pub use layout::{FORMAT_VERSION, Store};
 pub use lookup::Lookup;
 pub use node_lock::NodeLock;
