@@ -153,28 +153,16 @@ impl<'a> RunContext<'a> {
         Ok(digest)
     }
 
-    /// Publishes the bytes `write` writes, through a file in the work folder: a large output
-    /// (a training dataset) is not held in memory a second time as one buffer.
+    /// Publishes the bytes `write` writes, streamed into the store (a large output, a training
+    /// dataset, is not held in memory a second time as one buffer).
     pub fn put_output_written(
         &mut self,
         name: &str,
-        write: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> std::io::Result<()>,
+        write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
     ) -> Result<Digest, OpError> {
         self.check_output(name)?;
-        let path = self.work_dir().join(format!(".output-{name}"));
-        let written = std::fs::File::create(&path).and_then(|file| {
-            let mut sink = std::io::BufWriter::with_capacity(1 << 20, file);
-            write(&mut sink)?;
-            std::io::Write::flush(&mut sink)
-        });
-        written.map_err(|e| {
-            OpError::new(format!("output `{name}`: writing {}: {e}", path.display()))
-                .with_hint("check the free space and permissions of the store's folder")
-        })?;
-        let digest = self.put_output_file(name, &path)?;
-        std::fs::remove_file(&path).map_err(|e| {
-            OpError::new(format!("output `{name}`: removing {}: {e}", path.display()))
-        })?;
+        let digest = self.store.put_written(write)?;
+        self.outputs.insert(name.to_string(), digest);
         Ok(digest)
     }
 

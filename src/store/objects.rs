@@ -18,6 +18,32 @@ impl Store {
         fs::symlink_metadata(self.object_path(digest)).is_ok_and(|metadata| metadata.is_file())
     }
 
+    /// Stores what `write` writes and returns its digest: the bytes go once into a temporary
+    /// object, hashed as they pass, so a large output is neither held whole in memory nor read
+    /// back (an object already there is kept and the temporary one dropped).
+    pub fn put_written(
+        &self,
+        write: impl FnOnce(&mut dyn io::Write) -> io::Result<()>,
+    ) -> Result<Digest, StoreError> {
+        let (temp, file) = TempFile::create(&self.tmp_dir(), "object")?;
+        let mut sink = HashingWriter {
+            file: io::BufWriter::with_capacity(1 << 20, file),
+            hasher: blake3::Hasher::new(),
+        };
+        write(&mut sink)
+            .and_then(|()| io::Write::flush(&mut sink.file))
+            .map_err(|e| StoreError::io("write", temp.path(), e))?;
+        let digest: Digest = sink.hasher.finalize().into();
+        drop(sink.file);
+        if self.has(&digest) {
+            return Ok(digest);
+        }
+        let destination = self.object_path(&digest);
+        self.create_fan_out_dir(&destination)?;
+        temp.publish(&destination, READ_ONLY_MODE)?;
+        Ok(digest)
+    }
+
     /// Stores `bytes` and returns their digest.
     pub fn put_bytes(&self, bytes: &[u8]) -> Result<Digest, StoreError> {
         let digest = hash_bytes(bytes);
@@ -185,12 +211,55 @@ impl Store {
     }
 }
 
+/// A file writer that hashes what it writes (for [`Store::put_written`]).
+struct HashingWriter {
+    file: io::BufWriter<fs::File>,
+    hasher: blake3::Hasher,
+}
+
+impl io::Write for HashingWriter {
+    fn write(&mut self, bytes: &[u8]) -> io::Result<usize> {
+        let written = self.file.write(bytes)?;
+        self.hasher.update(&bytes[..written]);
+        Ok(written)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.file.flush()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use std::os::unix::fs::PermissionsExt;
 
     use super::*;
     use crate::store::test_support::{child_role, run_children, seeded_bytes};
+
+    #[test]
+    fn written_objects_are_put_bytes_objects() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).unwrap();
+        let bytes = seeded_bytes(3, 3 << 20);
+        let written = store
+            .put_written(|sink| {
+                for chunk in bytes.chunks(70_001) {
+                    sink.write_all(chunk)?;
+                }
+                Ok(())
+            })
+            .unwrap();
+        assert_eq!(written, hash_bytes(&bytes));
+        assert_eq!(store.read(&written).unwrap(), bytes);
+        // Again: the object is kept, the temporary one dropped.
+        assert_eq!(
+            store.put_written(|sink| sink.write_all(&bytes)).unwrap(),
+            written
+        );
+        assert_eq!(store.put_bytes(&bytes).unwrap(), written);
+        let failed = store.put_written(|_| Err(io::Error::other("disk full")));
+        assert!(failed.unwrap_err().to_string().contains("disk full"));
+    }
 
     #[test]
     fn bytes_round_trip_and_objects_are_read_only() {

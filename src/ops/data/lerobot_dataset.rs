@@ -179,7 +179,7 @@ impl TypedOp for LeRobotDataset {
             .action_stats
             .clone()
             .ok_or_else(|| OpError::new("the real dataset came without action statistics"))?;
-        context.put_output_written("dataset", |sink| dataset.write_to(sink))?;
+        context.put_output_written("dataset", |mut sink| dataset.write_to(&mut sink))?;
         context.put_output_bytes("stats", stats.to_json().as_bytes())?;
         Ok(())
     }

@@ -134,7 +134,7 @@ impl TypedOp for PseudoLabel {
             labelled.len(),
             syn.len()
         ));
-        ctx.put_output_written("dataset", |sink| labelled.write_to(sink))?;
+        ctx.put_output_written("dataset", |mut sink| labelled.write_to(&mut sink))?;
         Ok(())
     }
 }

@@ -201,7 +201,7 @@ impl TypedOp for SynDataset {
         }
         let dataset = build_syn_dataset(&syn, &params.rows, stats.as_ref())?;
         context.log(format!("{} rows from {} videos", dataset.len(), syn.len()));
-        context.put_output_written("dataset", |sink| dataset.write_to(sink))?;
+        context.put_output_written("dataset", |mut sink| dataset.write_to(&mut sink))?;
         Ok(())
     }
 }
